@@ -12,19 +12,28 @@ file.
 
 Writes into --out (default results/): reproduce_2d.jsonl (one row per seed),
 reproduce_2d_summary.csv/json, reproduce_2d.png.
+
+Every learner runs with XLA:CPU's small-while-loop limit raised
+(`mfpt_jax.agents.fast_cpu_loops`: bitwise the same results, 1.5-3x faster loops,
+for baselines and MFPT variants alike) unless --default-xla is given, and BLAS
+runs single-threaded (set before NumPy/JAX load).
 """
 
 from __future__ import annotations
 
-import argparse
-import csv
-import json
 import os
-import platform
-import sys
-import time
 
-import matplotlib
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import csv  # noqa: E402
+import json  # noqa: E402
+import platform  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+
+import matplotlib  # noqa: E402
 
 matplotlib.use("Agg")
 
@@ -32,6 +41,7 @@ import jax  # noqa: E402
 
 from mfpt_jax import experiments as ex  # noqa: E402
 from mfpt_jax import plotting as pl  # noqa: E402
+from mfpt_jax.agents import fast_cpu_loops  # noqa: E402
 
 SETUPS = {
     2: {
@@ -80,7 +90,13 @@ def main(dim=2, argv=None):
         help="run prioritized sweeping only up to this side (it is the "
         "slowest learner per iteration)",
     )
+    p.add_argument(
+        "--default-xla",
+        action="store_true",
+        help="leave XLA:CPU's loop options at their defaults",
+    )
     args = p.parse_args(argv)
+    fast = False if args.default_xla else fast_cpu_loops()
     sides = args.sides or setup["quick" if args.quick else "full"]
     seeds = args.seeds or (4 if args.quick else 8)
     name = setup["name"] + ("_quick" if args.quick else "")
@@ -126,6 +142,7 @@ def main(dim=2, argv=None):
         "jax": jax.__version__,
         "device": str(jax.devices()[0]),
         "cpu_count": os.cpu_count(),
+        "fast_cpu_loops": fast,
         "machine": platform.platform(),
     }
     write_summary(

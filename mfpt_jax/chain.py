@@ -24,7 +24,15 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jax import lax
 
-DENSE_MAX_STATES = 3000  # `method="auto"` solves densely up to this many states.
+# `method="auto"` of the MFPT solves (`mfpt`, `mfpt_vi`, the learners' plans) is
+# dense up to this many states. Measured (benchmarks/solvers.py --crossover, greedy
+# policies of 2D grids, float64): dense 0.11 / 0.34 / 1.1 / 10 ms against iterative
+# 0.24 / 0.20 / 0.18 / 0.27 ms at 81 / 160 / 319 / 725 states.
+DENSE_MAX_STATES = 128
+# Policy evaluation (`policy_evaluation`, the learners' evaluation points) stays
+# dense further: it meets arbitrary, cyclic early policies, where a Gauss-Seidel
+# solve needs many sweeps and a direct solve does not; it is not timed compute.
+EVAL_DENSE_MAX_STATES = 3000
 _UNROLL_K = 16  # successor slots summed one by one (fused 1-D gathers) up to this K
 _NO_LEVEL = 2**30  # level of an unmarked state
 
@@ -352,6 +360,7 @@ def solve_ordered(
 
 __all__ = [
     "DENSE_MAX_STATES",
+    "EVAL_DENSE_MAX_STATES",
     "pdot",
     "reach_levels",
     "reaches",

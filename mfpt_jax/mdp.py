@@ -216,7 +216,8 @@ def policy_evaluation(mdp: TabularMDP, policy, *, method: str = "auto") -> jax.A
     Args:
       mdp: the model.
       policy: int [S] action of each state.
-      method: "auto" | "dense" | "iterative", as for `mfpt`.
+      method: "auto" | "dense" | "iterative", as for `mfpt` ("auto": dense up to
+        `chain.EVAL_DENSE_MAX_STATES` states).
 
     Returns:
       [S] values.
@@ -226,7 +227,7 @@ def policy_evaluation(mdp: TabularMDP, policy, *, method: str = "auto") -> jax.A
     _checks.choice(method, "method", ("auto", "dense", "iterative"))
     policy = _checks.policy(policy, S, A)
     if method == "auto":
-        method = "dense" if S <= chain.DENSE_MAX_STATES else "iterative"
+        method = "dense" if S <= chain.EVAL_DENSE_MAX_STATES else "iterative"
     return _policy_evaluation(mdp, policy, method=method)
 
 

@@ -102,7 +102,8 @@ class AgentConfig:
       mfpt_method: "auto" | "dense" | "iterative" MFPT solve on the learned model
         ("auto": dense up to `chain.DENSE_MAX_STATES` states).
       eval_method: "auto" | "dense" | "iterative" policy evaluation on the true
-        model at evaluation points.
+        model at evaluation points ("auto": dense up to
+        `chain.EVAL_DENSE_MAX_STATES` states).
     """
 
     algorithm: str = "q_learning"

@@ -358,7 +358,7 @@ def _evaluate(st: Static, env: _Env, q, last_policy, last_v):
     S = mdp.num_states
     method = st.eval_method
     if method == "auto":
-        method = "dense" if S <= chain.DENSE_MAX_STATES else "iterative"
+        method = "dense" if S <= chain.EVAL_DENSE_MAX_STATES else "iterative"
     policy = jnp.argmax(q, -1).astype(jnp.int32)
     changed = jnp.any(policy != last_policy)
 

@@ -158,11 +158,14 @@ def model_greedy(q, was_tried):
 
 
 def mfpt_of_model(
-    q, model: LearnedModel, support: TabularMDP, target, *, method, max_iters=1_000_000
+    q, model: LearnedModel, support: TabularMDP, target, *, method, max_iters=1_000
 ):
     """MFPT [S] of the learned model's chain under the greedy policy of Q over the
     tried actions. Untried pairs stay in place, so a state with no tried way
-    towards the target gets inf (never NaN)."""
+    towards the target gets inf (never NaN). The plan only needs the ranking, so
+    the iterative solve is capped at `max_iters` sweeps as in `mfpt_vi` (an early
+    greedy policy can have huge finite passage times that no stationary iteration
+    resolves; the inf pattern is exact regardless)."""
     lm = learned_mdp(model, support)
     policy = model_greedy(q, model.counts.sum(-1) > 0)
     tol = _default_tol(support.dtype)

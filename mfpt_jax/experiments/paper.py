@@ -29,15 +29,16 @@ def default_budget(num_states: int, algorithm: str) -> tuple[int, int]:
     """(max_iterations, eval_every) with room for every algorithm to converge.
 
     Measured with the default AgentConfig on 2D block worlds (8 seeds, slowest
-    seed): Q-learning needed 0.74 M iterations at 112 states and 3.4 M at 319;
-    the planners at most 0.4 M at 319 (prioritized sweeping). The budget is
-    c * S * log10(S), c = 8000 for Q-learning and 2000 for the others; a run
+    seed): Q-learning needed 0.74 M iterations at 112 states and 3.4 M at 319,
+    and on random grids up to 11 M at 725 (growing like S^1.4-1.9); the planners
+    at most 0.4 M at 319 (prioritized sweeping). The budget is c * S * log10(S),
+    c = 20000 for Q-learning (~600 M at 100 x 100) and 2000 for the others; a run
     stops as soon as its greedy policy is optimal, so a generous cap costs only
     for runs that never converge. Evaluation every budget / 1000 iterations.
     """
     import math
 
-    c = 8000 if algorithm == "q_learning" else 2000
+    c = 20000 if algorithm == "q_learning" else 2000
     max_it = int(
         min(
             max(c * num_states * max(1.0, math.log10(num_states)), 20_000),
