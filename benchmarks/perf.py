@@ -85,8 +85,9 @@ def policy_chain_csr(env, policy):
     S, A = succ.shape
     prob = np.full((S, A), SLIP / A)
     prob[np.arange(S), policy] += 1 - SLIP
-    P = sp.csr_matrix((prob.ravel(), succ.ravel(), np.arange(0, S * A + 1, A)),
-                      shape=(S, S))
+    P = sp.csr_matrix(
+        (prob.ravel(), succ.ravel(), np.arange(0, S * A + 1, A)), shape=(S, S)
+    )
     keep = np.arange(S) != env.goal
     return (sp.identity(S, format="csr") - P)[keep][:, keep].tocsc(), keep
 
@@ -160,14 +161,17 @@ def case_vi(n, solver, repeats, aot):
     info = {"S": S, "solver": solver}
     if solver == "value_iteration":
         if not aot:
-            sol, ts = _timed(lambda: jax.block_until_ready(
-                mj.value_iteration(mdp, tol=TOL_VI)), repeats)
+            sol, ts = _timed(
+                lambda: jax.block_until_ready(mj.value_iteration(mdp, tol=TOL_VI)),
+                repeats,
+            )
         else:
             v0 = vi._init_values(mdp, None)
             t = time.perf_counter()
             lay, rho = backup.model_info(mdp)  # as value_iteration calls it
             exe = vi._value_iteration.lower(
-                mdp, v0, TOL_VI, rho, max_sweeps=100_000, layout=lay).compile()
+                mdp, v0, TOL_VI, rho, max_sweeps=100_000, layout=lay
+            ).compile()
             info["compile_s"] = time.perf_counter() - t
             t = time.perf_counter()
             sol = jax.block_until_ready(exe(mdp, v0, TOL_VI, rho))
@@ -179,19 +183,28 @@ def case_vi(n, solver, repeats, aot):
         info.update(mfpt_every=every, mfpt_max_iters=cap)
         target = np.arange(S) == env.goal
         if not aot:
-            sol, ts = _timed(lambda: jax.block_until_ready(mj.mfpt_vi(
-                mdp, env.goal, tol=TOL_VI, mfpt_every=every,
-                mfpt_max_iters=cap)), repeats)
+            sol, ts = _timed(
+                lambda: jax.block_until_ready(
+                    mj.mfpt_vi(
+                        mdp, env.goal, tol=TOL_VI, mfpt_every=every, mfpt_max_iters=cap
+                    )
+                ),
+                repeats,
+            )
         else:
             v0 = vi._init_values(mdp, None)
             method = vi._mfpt_method("auto", S)
             tol64 = 1e-10
             lay, rho = backup.model_info(mdp)  # as mfpt_vi calls it
-            kw = dict(max_sweeps=100_000, mfpt_every=every, method=method,
-                      max_iters=cap, layout=lay)
+            kw = dict(
+                max_sweeps=100_000,
+                mfpt_every=every,
+                method=method,
+                max_iters=cap,
+                layout=lay,
+            )
             t = time.perf_counter()
-            exe = vi._mfpt_vi.lower(
-                mdp, v0, target, TOL_VI, tol64, rho, **kw).compile()
+            exe = vi._mfpt_vi.lower(mdp, v0, target, TOL_VI, tol64, rho, **kw).compile()
             info["compile_s"] = time.perf_counter() - t
             t = time.perf_counter()
             sol = jax.block_until_ready(exe(mdp, v0, target, TOL_VI, tol64, rho))
@@ -227,14 +240,20 @@ def case_pymdptoolbox(n, repeats):
         p = np.full((S, A), SLIP / A)
         p[:, a] += 1 - SLIP
         p[goal] = 0
-        M = sp.csr_matrix((p.ravel(), succ.ravel(), np.arange(0, S * A + 1, A)),
-                          shape=(S, S)).tolil()
+        M = sp.csr_matrix(
+            (p.ravel(), succ.ravel(), np.arange(0, S * A + 1, A)), shape=(S, S)
+        ).tolil()
         M[goal, goal] = 1.0  # the goal is absorbing with reward 0
         P.append(M.tocsr())
     # expected reward of (s, a): -1 per step, +100 for entering the goal
     gain = np.where(succ == goal, 100.0, -1.0)  # [S, A] reward of each outcome
-    R = np.stack([(np.where(np.arange(A) == a, 1 - SLIP, 0) + SLIP / A) @ gain.T
-                  for a in range(A)], 1)
+    R = np.stack(
+        [
+            (np.where(np.arange(A) == a, 1 - SLIP, 0) + SLIP / A) @ gain.T
+            for a in range(A)
+        ],
+        1,
+    )
     R[goal] = 0
     # its stopping rule: span(V' - V) < epsilon (1 - gamma) / gamma
     eps = TOL_VI * GAMMA / (1 - GAMMA)
@@ -248,8 +267,11 @@ def case_pymdptoolbox(n, repeats):
         m.run()
         ts.append(time.perf_counter() - t)
         V, iters = np.asarray(m.V), m.iter
-    return V, ts, {"S": S, "peer": "pymdptoolbox ValueIteration.run()",
-                   "iterations": int(iters)}
+    return (
+        V,
+        ts,
+        {"S": S, "peer": "pymdptoolbox ValueIteration.run()", "iterations": int(iters)},
+    )
 
 
 CASES = {
@@ -294,12 +316,21 @@ ENV = dict(os.environ)
 def run_case(name, repeats, timeout):
     with tempfile.TemporaryDirectory() as d:
         out = os.path.join(d, name)
-        cmd = [sys.executable, __file__, "--child", name, "--repeats", str(repeats),
-               "--child-out", out]
+        cmd = [
+            sys.executable,
+            __file__,
+            "--child",
+            name,
+            "--repeats",
+            str(repeats),
+            "--child-out",
+            out,
+        ]
         t = time.perf_counter()
         try:
-            proc = subprocess.run(cmd, capture_output=True, text=True,
-                                  timeout=timeout, env=ENV)
+            proc = subprocess.run(
+                cmd, capture_output=True, text=True, timeout=timeout, env=ENV
+            )
         except subprocess.TimeoutExpired:
             return None, {"error": f"timeout after {timeout} s"}
         if proc.returncode:
@@ -333,13 +364,20 @@ def row(goal, what, size, c, p, target, accuracy, acc_name, c_info, p_info, note
     if c is not None and p is not None:
         ratio = p["median_s"] / c["median_s"]
     return {
-        "goal": goal, "what": what, "size": size,
-        "contender_s": c and c.get("median_s"), "peer_s": p and p.get("median_s"),
-        "peer_over_contender": ratio, "target": target,
-        "accuracy": accuracy, "accuracy_measure": acc_name,
+        "goal": goal,
+        "what": what,
+        "size": size,
+        "contender_s": c and c.get("median_s"),
+        "peer_s": p and p.get("median_s"),
+        "peer_over_contender": ratio,
+        "target": target,
+        "accuracy": accuracy,
+        "accuracy_measure": acc_name,
         "contender_peak_mb": c and c.get("peak_rss_mb"),
         "peer_peak_mb": p and p.get("peak_rss_mb"),
-        "contender": c_info, "peer": p_info, "note": note,
+        "contender": c_info,
+        "peer": p_info,
+        "note": note,
     }
 
 
@@ -347,48 +385,168 @@ def goal_rows(quick, timeout):
     rows = []
     mu, ci = run_case("mfpt2d_316", 5, timeout)
     ref, pi = run_case("spsolve2d_316", 3, timeout)
-    rows.append(row(1, "mfpt 2D open, slip 0.1", "316^2", ci, pi,
-                    "<= spsolve, aim 10x faster; 1e-6 rel", rel_err(mu, ref),
-                    "max rel diff vs spsolve", ci, pi))
+    rows.append(
+        row(
+            1,
+            "mfpt 2D open, slip 0.1",
+            "316^2",
+            ci,
+            pi,
+            "<= spsolve, aim 10x faster; 1e-6 rel",
+            rel_err(mu, ref),
+            "max rel diff vs spsolve",
+            ci,
+            pi,
+        )
+    )
     jac, ji = run_case("jacobi2d_316", 3, timeout)
-    rows.append(row(1, "baseline: mfpt method='jacobi'", "316^2", ci, ji,
-                    "(previous method)", rel_err(jac, ref), "max rel diff vs spsolve",
-                    ci, ji, "peer column = the previous 'iterative' (Jacobi)"))
+    rows.append(
+        row(
+            1,
+            "baseline: mfpt method='jacobi'",
+            "316^2",
+            ci,
+            ji,
+            "(previous method)",
+            rel_err(jac, ref),
+            "max rel diff vs spsolve",
+            ci,
+            ji,
+            "peer column = the previous 'iterative' (Jacobi)",
+        )
+    )
     mu3, ci3 = run_case("mfpt3d_46", 5, timeout)
     if quick:
-        rows.append(row(1, "mfpt 3D open, slip 0.1", "46^3", ci3, None, "< 2 s",
-                        None, "", ci3, None, "spsolve (598 s measured) in full mode"))
+        rows.append(
+            row(
+                1,
+                "mfpt 3D open, slip 0.1",
+                "46^3",
+                ci3,
+                None,
+                "< 2 s",
+                None,
+                "",
+                ci3,
+                None,
+                "spsolve (598 s measured) in full mode",
+            )
+        )
     else:
         ref3, pi3 = run_case("spsolve3d_46", 1, max(timeout, 1800))
-        rows.append(row(1, "mfpt 3D open, slip 0.1", "46^3", ci3, pi3, "< 2 s",
-                        rel_err(mu3, ref3), "max rel diff vs spsolve", ci3, pi3))
+        rows.append(
+            row(
+                1,
+                "mfpt 3D open, slip 0.1",
+                "46^3",
+                ci3,
+                pi3,
+                "< 2 s",
+                rel_err(mu3, ref3),
+                "max rel diff vs spsolve",
+                ci3,
+                pi3,
+            )
+        )
         mu6, ci6 = run_case("mfpt2d_1000", 3, timeout)
         ref6, pi6 = run_case("spsolve2d_1000", 1, timeout)
-        rows.append(row(1, "mfpt 2D open, slip 0.1", "1000^2", ci6, pi6,
-                        "< 10 s, < 4 GB", rel_err(mu6, ref6),
-                        "max rel diff vs spsolve", ci6, pi6))
+        rows.append(
+            row(
+                1,
+                "mfpt 2D open, slip 0.1",
+                "1000^2",
+                ci6,
+                pi6,
+                "< 10 s, < 4 GB",
+                rel_err(mu6, ref6),
+                "max rel diff vs spsolve",
+                ci6,
+                pi6,
+            )
+        )
         mu7, ci7 = run_case("mfpt3d_100", 3, timeout)
-        rows.append(row(1, "mfpt 3D open, slip 0.1", "100^3", ci7, None, "< 30 s",
-                        None, "", ci7, None, "no AMG peer installed"))
+        rows.append(
+            row(
+                1,
+                "mfpt 3D open, slip 0.1",
+                "100^3",
+                ci7,
+                None,
+                "< 30 s",
+                None,
+                "",
+                ci7,
+                None,
+                "no AMG peer installed",
+            )
+        )
     v, vi_i = run_case("vi_100", 5, timeout)
     vstar, _ = run_case("vstar_100", 1, timeout)
     vp, pi = run_case("pymdptoolbox_100", 3, timeout)
-    rows.append(row(2, "value_iteration, gamma 0.99, tol 1e-6", "100^2", vi_i, pi,
-                    ">= 10x pymdptoolbox, same answer", abs_err(v, vp),
-                    "max |V - V_peer|", vi_i,
-                    dict(pi or {}, err_vs_vstar=abs_err(vp, vstar),
-                         contender_err_vs_vstar=abs_err(v, vstar))))
+    rows.append(
+        row(
+            2,
+            "value_iteration, gamma 0.99, tol 1e-6",
+            "100^2",
+            vi_i,
+            pi,
+            ">= 10x pymdptoolbox, same answer",
+            abs_err(v, vp),
+            "max |V - V_peer|",
+            vi_i,
+            dict(
+                pi or {},
+                err_vs_vstar=abs_err(vp, vstar),
+                contender_err_vs_vstar=abs_err(v, vstar),
+            ),
+        )
+    )
     mv, mi = run_case("mfptvi_100", 3, timeout)
-    rows.append(row(2, "mfpt_vi, gamma 0.99, tol 1e-6", "100^2", mi, None,
-                    "(smoke size)", abs_err(mv, vstar), "max |V - V*|", mi, None))
+    rows.append(
+        row(
+            2,
+            "mfpt_vi, gamma 0.99, tol 1e-6",
+            "100^2",
+            mi,
+            None,
+            "(smoke size)",
+            abs_err(mv, vstar),
+            "max |V - V*|",
+            mi,
+            None,
+        )
+    )
     if not quick:
         v6, i6 = run_case("vi_1000", 1, max(timeout, 1800))
-        rows.append(row(2, "value_iteration, gamma 0.99, tol 1e-6", "1000^2", i6,
-                        None, "< 60 s", None, "", i6, None))
+        rows.append(
+            row(
+                2,
+                "value_iteration, gamma 0.99, tol 1e-6",
+                "1000^2",
+                i6,
+                None,
+                "< 60 s",
+                None,
+                "",
+                i6,
+                None,
+            )
+        )
         m6, j6 = run_case("mfptvi_1000", 1, max(timeout, 3600))
-        rows.append(row(2, "mfpt_vi, gamma 0.99, tol 1e-6", "1000^2", j6, None,
-                        "< 60 s", abs_err(m6, v6), "max |V - V_value_iteration|",
-                        j6, None))
+        rows.append(
+            row(
+                2,
+                "mfpt_vi, gamma 0.99, tol 1e-6",
+                "1000^2",
+                j6,
+                None,
+                "< 60 s",
+                abs_err(m6, v6),
+                "max |V - V_value_iteration|",
+                j6,
+                None,
+            )
+        )
     return rows
 
 
@@ -396,13 +554,19 @@ def learner_rows():
     """Goals 3-5 from the learners' own result files, if they exist."""
     rows = []
     src = ROOT / "results" / "benchmarks" / "learners.json"
-    note = f"from {src.relative_to(ROOT)}" if src.exists() else (
-        "not measured here: run benchmarks/learners.py")
-    for goal, what in ((3, "Q-learning updates/s vs numba scalar loop"),
-                       (4, "MFPT-Q / MFPT-DYNA compute to optimal vs Q / Dyna"),
-                       (5, "sweeps sharded over devices")):
-        rows.append(row(goal, what, "-", None, None, "see issue 6", None, "", None,
-                        None, note))
+    note = (
+        f"from {src.relative_to(ROOT)}"
+        if src.exists()
+        else ("not measured here: run benchmarks/learners.py")
+    )
+    for goal, what in (
+        (3, "Q-learning updates/s vs numba scalar loop"),
+        (4, "MFPT-Q / MFPT-DYNA compute to optimal vs Q / Dyna"),
+        (5, "sweeps sharded over devices"),
+    ):
+        rows.append(
+            row(goal, what, "-", None, None, "see issue 6", None, "", None, None, note)
+        )
     return rows
 
 
@@ -412,8 +576,10 @@ def fmt(x, spec):
 
 
 def table(rows):
-    head = (f"{'goal':>4} {'what':40} {'size':>7} {'ours s':>8} {'peer s':>8} "
-            f"{'ratio':>7} {'accuracy':>9} {'MB ours':>8} {'MB peer':>8}  target")
+    head = (
+        f"{'goal':>4} {'what':40} {'size':>7} {'ours s':>8} {'peer s':>8} "
+        f"{'ratio':>7} {'accuracy':>9} {'MB ours':>8} {'MB peer':>8}  target"
+    )
     lines = [head, "-" * len(head)]
     for r in rows:
         err = r["contender"].get("error") if isinstance(r["contender"], dict) else None
@@ -422,8 +588,10 @@ def table(rows):
             f"{fmt(r['contender_s'], '8.3f')} {fmt(r['peer_s'], '8.3f')} "
             f"{fmt(r['peer_over_contender'], '7.1f')} {fmt(r['accuracy'], '9.1e')} "
             f"{fmt(r['contender_peak_mb'], '8.0f')} {fmt(r['peer_peak_mb'], '8.0f')}"
-            f"  {r['target']}" + (f"  [{err}]" if err else "")
-            + (f"  ({r['note']})" if r["note"] else ""))
+            f"  {r['target']}"
+            + (f"  [{err}]" if err else "")
+            + (f"  ({r['note']})" if r["note"] else "")
+        )
     return "\n".join(lines)
 
 
@@ -433,7 +601,8 @@ def main(argv=None):
     p.add_argument("--out", default=str(OUT))
     p.add_argument("--timeout", type=int, default=900, help="seconds per case")
     p.add_argument(
-        "--xla-loops", action="store_true",
+        "--xla-loops",
+        action="store_true",
         help="raise XLA:CPU's small-while-loop limit in every child (as "
         "mfpt_jax.agents.fast_cpu_loops does; opt-in, not the library default)",
     )
@@ -453,10 +622,14 @@ def main(argv=None):
     load0 = os.getloadavg()
     rows = goal_rows(a.quick, a.timeout) + learner_rows()
     meta = {
-        "jax": jax.__version__, "device": str(jax.devices()[0]),
-        "platform": platform.platform(), "cpus": os.cpu_count(),
-        "load_average_start": load0, "load_average_end": os.getloadavg(),
-        "quick": a.quick, "seconds": time.perf_counter() - t0,
+        "jax": jax.__version__,
+        "device": str(jax.devices()[0]),
+        "platform": platform.platform(),
+        "cpus": os.cpu_count(),
+        "load_average_start": load0,
+        "load_average_end": os.getloadavg(),
+        "quick": a.quick,
+        "seconds": time.perf_counter() - t0,
         "xla_flags": ENV.get("XLA_FLAGS", ""),
         "date": time.strftime("%Y-%m-%d %H:%M:%S"),
         "note": "shared 2-core machine, other jobs running: compare within a run",
@@ -465,9 +638,11 @@ def main(argv=None):
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
     print(table(rows))
-    print(f"\njax {meta['jax']} on {meta['device']}, load average "
-          f"{load0[0]:.1f} -> {meta['load_average_end'][0]:.1f}, "
-          f"{meta['seconds']:.0f} s; written to {out}")
+    print(
+        f"\njax {meta['jax']} on {meta['device']}, load average "
+        f"{load0[0]:.1f} -> {meta['load_average_end'][0]:.1f}, "
+        f"{meta['seconds']:.0f} s; written to {out}"
+    )
 
 
 if __name__ == "__main__":

@@ -45,6 +45,7 @@ def __getattr__(name):
         return getattr(_gym, name)
     raise AttributeError(f"module 'mfpt_jax' has no attribute {name!r}")
 
+
 __all__ = [
     "AgentConfig",
     "GridWorld",

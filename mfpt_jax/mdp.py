@@ -160,11 +160,15 @@ class TabularMDP(NamedTuple):
         S, A, _ = self.next_state.shape
         rows = jnp.arange(S)[:, None, None]
         cols = jnp.arange(A)[None, :, None]
-        P = jnp.zeros((S, A, S), self.dtype).at[rows, cols, self.next_state].add(
-            self.prob
+        P = (
+            jnp.zeros((S, A, S), self.dtype)
+            .at[rows, cols, self.next_state]
+            .add(self.prob)
         )
-        PR = jnp.zeros((S, A, S), self.dtype).at[rows, cols, self.next_state].add(
-            self.prob * self.reward
+        PR = (
+            jnp.zeros((S, A, S), self.dtype)
+            .at[rows, cols, self.next_state]
+            .add(self.prob * self.reward)
         )
         R = jnp.where(P > 0, PR / jnp.where(P > 0, P, 1), 0)
         return P, R

@@ -144,8 +144,15 @@ def test_solve_ordered_matches_a_dense_solve_and_its_residual_bound(chunks):
         want = np.linalg.solve(A, np.where(active, b, 0))
         level = jnp.asarray(rng.integers(0, 5, S))  # any order converges
         x, sweeps, res = solve_ordered(
-            nxt, prob, jnp.asarray(b), jnp.asarray(active), c, level,
-            tol=1e-12, max_iters=10_000, chunks=chunks,
+            nxt,
+            prob,
+            jnp.asarray(b),
+            jnp.asarray(active),
+            c,
+            level,
+            tol=1e-12,
+            max_iters=10_000,
+            chunks=chunks,
         )
         np.testing.assert_allclose(x, want, rtol=1e-10, atol=1e-10)
         assert 0 < int(sweeps) < 10_000
@@ -164,8 +171,15 @@ def test_solve_ordered_error_is_within_tol_times_mu_state_by_state():
     mu = oracle_mfpt(Pa, target)
     for tol in (1e-3, 1e-6):
         x, _, _ = solve_ordered(
-            nxt, prob, jnp.ones(S), active, 1.0, jnp.arange(S),
-            tol=tol, max_iters=1_000_000, chunks=3,
+            nxt,
+            prob,
+            jnp.ones(S),
+            active,
+            1.0,
+            jnp.arange(S),
+            tol=tol,
+            max_iters=1_000_000,
+            chunks=3,
         )
         err = np.abs(np.asarray(x) - mu)[1:]
         assert np.all(err <= tol * mu[1:]), (tol, np.max(err / mu[1:]))
@@ -178,12 +192,20 @@ def test_solve_ordered_handles_wide_successor_lists():
     nxt, prob = successor_lists(P, K=k)
     active = jnp.arange(n) > 0
     x, _, _ = solve_ordered(
-        nxt, prob, jnp.ones(n), active, 0.9, jnp.zeros(n, jnp.int32),
-        tol=1e-12, max_iters=10_000, chunks=3,
+        nxt,
+        prob,
+        jnp.ones(n),
+        active,
+        0.9,
+        jnp.zeros(n, jnp.int32),
+        tol=1e-12,
+        max_iters=10_000,
+        chunks=3,
     )
     A = np.eye(n) - 0.9 * np.where(np.asarray(active)[:, None], P, 0)
-    np.testing.assert_allclose(x, np.linalg.solve(A, np.asarray(active, float)),
-                               rtol=1e-10)
+    np.testing.assert_allclose(
+        x, np.linalg.solve(A, np.asarray(active, float)), rtol=1e-10
+    )
 
 
 # ----------------------------------------------------------------------------------
@@ -194,7 +216,9 @@ def chain_mdp(P, K=K):
     nxt, prob = successor_lists(P, K)
     n = P.shape[0]
     return mj.TabularMDP.from_successors(
-        np.asarray(nxt)[:, None], np.asarray(prob)[:, None], np.zeros((n, 1, K)),
+        np.asarray(nxt)[:, None],
+        np.asarray(prob)[:, None],
+        np.zeros((n, 1, K)),
         gamma=1.0,
     )
 
@@ -203,8 +227,9 @@ def chain_mdp(P, K=K):
 def test_iterative_mfpt_matches_scipy_with_the_exact_inf_pattern(method):
     for P, target in trap_chains(seed=5):
         mdp = chain_mdp(P)
-        mu = np.asarray(mj.mfpt(mdp, jnp.zeros(S, jnp.int32), jnp.asarray(target),
-                                method=method))
+        mu = np.asarray(
+            mj.mfpt(mdp, jnp.zeros(S, jnp.int32), jnp.asarray(target), method=method)
+        )
         want = oracle_mfpt(absorbing(P, target), target)
         assert not np.isnan(mu).any()
         np.testing.assert_array_equal(np.isinf(mu), np.isinf(want))
@@ -220,8 +245,9 @@ def test_iterative_mfpt_on_slippery_grids_matches_scipy(shape, slip):
     vstar = oracle_vi(P, R, terminal, 0.95)
     target = np.arange(env.num_states) == env.goal
     policy = np.argmax(oracle_q(P, R, terminal, 0.95, vstar), 1)
-    mu = np.asarray(mj.mfpt(mdp, jnp.asarray(policy, jnp.int32), env.goal,
-                            method="iterative"))
+    mu = np.asarray(
+        mj.mfpt(mdp, jnp.asarray(policy, jnp.int32), env.goal, method="iterative")
+    )
     Pc = absorbing(chain_of(P, policy), target)
     want = oracle_mfpt(Pc, target)
     np.testing.assert_array_equal(np.isinf(mu), np.isinf(want))
@@ -293,10 +319,12 @@ def test_every_valid_layout_backs_up_like_the_numpy_oracle(layout):
     v = np.random.default_rng(1).normal(size=env.num_states) * 50
     bk = backup.prepare(mdp, layout)
     want = oracle_q(P, R, terminal, 0.95, v)
-    np.testing.assert_allclose(backup.q_columns(bk, jnp.asarray(v)).T, want,
-                               rtol=1e-12, atol=1e-10)
-    np.testing.assert_allclose(backup.backup(bk, jnp.asarray(v)), want.max(1),
-                               rtol=1e-12, atol=1e-10)
+    np.testing.assert_allclose(
+        backup.q_columns(bk, jnp.asarray(v)).T, want, rtol=1e-12, atol=1e-10
+    )
+    np.testing.assert_allclose(
+        backup.backup(bk, jnp.asarray(v)), want.max(1), rtol=1e-12, atol=1e-10
+    )
 
 
 def test_windowed_sweep_is_the_plain_gauss_seidel_sweep():
@@ -329,5 +357,6 @@ def test_structured_value_iteration_reaches_the_numpy_fixed_point():
     for sol in solutions:
         assert bool(sol.converged)
         np.testing.assert_allclose(sol.values, vstar, atol=1e-8)
-        np.testing.assert_allclose(sol.q, oracle_q(P, R, terminal, 0.95, vstar),
-                                   atol=1e-8)
+        np.testing.assert_allclose(
+            sol.q, oracle_q(P, R, terminal, 0.95, vstar), atol=1e-8
+        )

@@ -100,7 +100,9 @@ class GridWorld:
         if cells["start"] == cells["goal"]:
             raise ValueError(f"start and goal must differ, both are {cells['start']}")
         for name, x in (
-            ("slip", slip), ("goal_reward", goal_reward), ("step_reward", step_reward)
+            ("slip", slip),
+            ("goal_reward", goal_reward),
+            ("step_reward", step_reward),
         ):
             if np.ndim(x) or np.asarray(x).dtype.kind not in "iuf":
                 raise TypeError(f"{name} must be a real number, got {x!r}")
@@ -178,8 +180,12 @@ class GridWorld:
         start = np.argwhere(grid == "S")[0]
         goal = np.argwhere(grid == "G")[0]
         return cls.from_array(
-            grid != "#", start, goal,
-            slip=slip, goal_reward=goal_reward, step_reward=step_reward,
+            grid != "#",
+            start,
+            goal,
+            slip=slip,
+            goal_reward=goal_reward,
+            step_reward=step_reward,
         )
 
     @classmethod
@@ -213,9 +219,7 @@ class GridWorld:
             isinstance(n, int | np.integer) and not isinstance(n, bool) and n >= 1
             for n in shape
         ):
-            raise ValueError(
-                f"shape must be 2 or 3 positive ints, got {shape!r}"
-            )
+            raise ValueError(f"shape must be 2 or 3 positive ints, got {shape!r}")
         shape = tuple(int(n) for n in shape)
         _checks.entries(shape, "shape: the grid's cells")
         if np.prod(shape) < 2:
@@ -253,8 +257,12 @@ class GridWorld:
                     f"start {start} and goal {goal} must be cells of shape {shape}"
                 ) from e
             env = cls.from_array(
-                free, start, goal,
-                slip=slip, goal_reward=goal_reward, step_reward=step_reward,
+                free,
+                start,
+                goal,
+                slip=slip,
+                goal_reward=goal_reward,
+                step_reward=step_reward,
             )
             if env.connected():
                 return env
@@ -301,9 +309,7 @@ class GridWorld:
         if isinstance(state, bool) or not isinstance(state, int | np.integer):
             raise TypeError(f"state must be an int state index, got {state!r}")
         if not 0 <= state < self.num_states:
-            raise ValueError(
-                f"state must lie in [0, {self.num_states}), got {state}"
-            )
+            raise ValueError(f"state must lie in [0, {self.num_states}), got {state}")
         return tuple(int(c) for c in self.cells[state])
 
     def state_of(self, cell) -> int:
@@ -393,8 +399,11 @@ class GridWorld:
         if not _checks.is_concrete(gamma):
             return
         rule = dict(
-            gamma=gamma, goal_reward=self.goal_reward, step_reward=self.step_reward,
-            slip=self.slip, ndim=self.ndim,
+            gamma=gamma,
+            goal_reward=self.goal_reward,
+            step_reward=self.step_reward,
+            slip=self.slip,
+            ndim=self.ndim,
         )
         limit = precision.max_reliable_depth(dtype=dtype, **rule)
         if self.num_states - 1 <= limit:
@@ -402,9 +411,7 @@ class GridWorld:
         depth = precision.grid_goal_depth(
             self.free, self.cell_of(self.goal), self.moves, stop_after=limit
         )
-        precision.check_depth(
-            depth, dtype, "GridWorld.to_mdp: ", stacklevel=3, **rule
-        )
+        precision.check_depth(depth, dtype, "GridWorld.to_mdp: ", stacklevel=3, **rule)
 
     def to_ascii(self) -> str:
         """The map as text (layers bottom first, separated by blank lines)."""

@@ -331,8 +331,16 @@ def gs_sweep(rw: Rows, v: jax.Array, order: jax.Array, pos: jax.Array, *, window
             new = jnp.where(live_j, new, 0.0)
             return lax.dynamic_update_index_in_dim(win, new, j, 0), None
 
-        xs = (jnp.arange(W), local, inside, outu, rho,
-              None if shared_p else p_w, r_w, live_w)
+        xs = (
+            jnp.arange(W),
+            local,
+            inside,
+            outu,
+            rho,
+            None if shared_p else p_w,
+            r_w,
+            live_w,
+        )
         win, _ = lax.scan(step, win0, xs, unroll=_UNROLL)
         return v.at[idx].set(win), None
 

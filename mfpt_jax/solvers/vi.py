@@ -160,8 +160,10 @@ def gs_sweep(mdp: TabularMDP, v: jax.Array, order: jax.Array, rbar=None):
 def _check_order(order, S):
     order = _checks.device_array(order, "order")
     if order.ndim != 1 or not jnp.issubdtype(order.dtype, jnp.integer):
-        raise ValueError(f"order must be a 1-D int array of state indices, got "
-                         f"{order.dtype} {order.shape}")
+        raise ValueError(
+            f"order must be a 1-D int array of state indices, got "
+            f"{order.dtype} {order.shape}"
+        )
     if _checks.is_concrete(order) and order.size:
         if order.min() < 0 or order.max() >= S:
             raise ValueError(f"order entries must lie in [0, {S})")
@@ -275,8 +277,20 @@ def _inverse(order):
     jax.jit,
     static_argnames=("max_sweeps", "mfpt_every", "method", "max_iters", "layout"),
 )
-def _mfpt_vi(mdp, v0, target, tol, mfpt_tol, rho=None, *, max_sweeps, mfpt_every,
-             method, max_iters, layout=backup.GENERAL):
+def _mfpt_vi(
+    mdp,
+    v0,
+    target,
+    tol,
+    mfpt_tol,
+    rho=None,
+    *,
+    max_sweeps,
+    mfpt_every,
+    method,
+    max_iters,
+    layout=backup.GENERAL,
+):
     S = mdp.num_states
     # Whole-state backups (greedy policies) and windowed Gauss-Seidel sweeps on
     # the model laid out once (solvers/backup.py): the same sweeps as `gs_sweep`.
@@ -286,8 +300,7 @@ def _mfpt_vi(mdp, v0, target, tol, mfpt_tol, rho=None, *, max_sweeps, mfpt_every
 
     def order_of(v):
         policy = jnp.argmax(backup.q_columns(bk, v), 0).astype(jnp.int32)
-        mu = _mfpt(mdp, policy, target, mfpt_tol, method=method,
-                   max_iters=max_iters)
+        mu = _mfpt(mdp, policy, target, mfpt_tol, method=method, max_iters=max_iters)
         order = mfpt_order(mu)
         return order, _inverse(order)
 
@@ -296,9 +309,7 @@ def _mfpt_vi(mdp, v0, target, tol, mfpt_tol, rho=None, *, max_sweeps, mfpt_every
 
     def body(c):
         v, n, _, order, pos = c
-        order, pos = lax.cond(
-            n % mfpt_every == 0, order_of, lambda _: (order, pos), v
-        )
+        order, pos = lax.cond(n % mfpt_every == 0, order_of, lambda _: (order, pos), v)
         v, change = backup.gs_sweep(rw, v, order, pos, window=window)
         return v, n + 1, change.max(), order, pos
 
@@ -359,7 +370,15 @@ def mfpt_vi(
     max_iters = _checks.positive_int(mfpt_max_iters, "mfpt_max_iters")
     layout, rho = backup.model_info(mdp)
     return _mfpt_vi(
-        mdp, _init_values(mdp, v0), target, tol, mfpt_tol, rho,
-        max_sweeps=max_sweeps, mfpt_every=mfpt_every, method=method,
-        max_iters=max_iters, layout=layout,
+        mdp,
+        _init_values(mdp, v0),
+        target,
+        tol,
+        mfpt_tol,
+        rho,
+        max_sweeps=max_sweeps,
+        mfpt_every=mfpt_every,
+        method=method,
+        max_iters=max_iters,
+        layout=layout,
     )
