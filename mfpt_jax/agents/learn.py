@@ -33,6 +33,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
+from jax.sharding import Mesh
+from jax.sharding import PartitionSpec as P
 
 from mfpt_jax import _checks, chain
 from mfpt_jax.agents import _random, planners
@@ -597,19 +599,96 @@ def train(
 
 
 @functools.partial(
-    jax.jit, static_argnames=("st", "eval_every", "n_curve", "vmap_size")
+    jax.jit, static_argnames=("st", "eval_every", "n_curve", "vmap_size", "mesh")
 )
-def _train_batch(keys, env, hp, max_iterations, *, st, eval_every, n_curve, vmap_size):
-    run = functools.partial(
-        _train_impl,
-        env=env,
-        hp=hp,
-        max_iterations=max_iterations,
+def _train_batch(
+    keys, env, hp, max_iterations, *, st, eval_every, n_curve, vmap_size, mesh=None
+):
+    def local(keys, env, hp, max_iterations):
+        run = functools.partial(
+            _train_impl,
+            env=env,
+            hp=hp,
+            max_iterations=max_iterations,
+            st=st,
+            eval_every=eval_every,
+            n_curve=n_curve,
+        )
+        return lax.map(run, keys, batch_size=vmap_size if vmap_size > 1 else None)
+
+    if mesh is None:
+        return local(keys, env, hp, max_iterations)
+    # Each device runs its contiguous share of the seeds one after another; the
+    # world and hyperparameters are replicated. No collectives: seeds are
+    # independent, so the program per device is the one-device program.
+    seeds = P(mesh.axis_names[0])
+    return jax.shard_map(
+        local,
+        mesh=mesh,
+        in_specs=(seeds, P(), P(), P()),
+        out_specs=seeds,
+        check_vma=False,
+    )(keys, env, hp, max_iterations)
+
+
+def _seed_mesh(devices, batch: int):
+    """A 1-D mesh over the devices that share `batch` seeds, or None for one."""
+    if devices is None:
+        devices = jax.devices()
+    elif isinstance(devices, jax.Device):
+        devices = [devices]
+    else:
+        try:
+            devices = list(devices)
+        except TypeError:
+            raise TypeError(
+                f"devices must be None or a sequence of jax.Device, got {devices!r}"
+            ) from None
+        if not devices or not all(isinstance(d, jax.Device) for d in devices):
+            raise TypeError(
+                "devices must be None or a non-empty sequence of jax.Device, "
+                f"got {devices!r}"
+            )
+    devices = devices[: max(batch, 1)]
+    if len(devices) <= 1:
+        return None
+    return Mesh(np.asarray(devices), ("seeds",))
+
+
+def _batch_size(keys) -> int:
+    k = keys if isinstance(keys, jax.Array) else jnp.asarray(keys)
+    typed = jnp.issubdtype(k.dtype, jax.dtypes.prng_key)
+    if k.ndim != (1 if typed else 2) or k.shape[0] < 1:
+        raise ValueError(
+            "keys must be a non-empty batch of jax.random keys ([B] typed or "
+            f"[B, 2] legacy), got shape {k.shape} dtype {k.dtype}"
+        )
+    return k.shape[0]
+
+
+def _run_batch(
+    keys, env, hp, max_iterations, *, st, eval_every, n_curve, vmap_size, devices
+):
+    """`_train_batch` over `devices`: the batch is padded (with copies of the first
+    key) to a multiple of the device count and the padding dropped again."""
+    B = _batch_size(keys)
+    mesh = _seed_mesh(devices, B)
+    keys = jnp.asarray(keys)
+    pad = 0 if mesh is None else (-B) % mesh.size
+    if pad:
+        keys = jnp.concatenate([keys, jnp.repeat(keys[:1], pad, axis=0)])
+    out = _train_batch(
+        keys,
+        env,
+        hp,
+        max_iterations,
         st=st,
         eval_every=eval_every,
         n_curve=n_curve,
+        vmap_size=vmap_size,
+        mesh=mesh,
     )
-    return lax.map(run, keys, batch_size=vmap_size if vmap_size > 1 else None)
+    return jax.tree_util.tree_map(lambda x: x[:B], out) if pad else out
 
 
 def train_batch(
@@ -623,29 +702,42 @@ def train_batch(
     eval_every: int | None = 1000,
     v_star=None,
     vmap_size: int = 1,
+    devices=None,
 ) -> TrainResult:
     """Runs one agent per key; row i equals `train(keys[i], ...)`.
 
-    The seeds run inside one compiled program. `vmap_size` seeds advance together
-    as one vectorised loop (`lax.map(..., batch_size=vmap_size)`); the default, 1,
-    runs them one after the other, which is the fastest layout on XLA CPU
-    (benchmarks/learners.py measures both), and keeps every seed's planning
-    branches real branches (under vmap a seed-dependent `lax.cond` runs both
-    sides for every seed).
+    The seeds run inside one compiled program, split over `devices` (default:
+    every device of `jax.devices()`) with `jax.shard_map`: each device runs its
+    contiguous share of the seeds, so more devices mean more seeds per second
+    with no code change. On a CPU, JAX shows one device unless told otherwise;
+    to use N cores, run `jax.config.update("jax_num_cpu_devices", N)` (or set
+    `XLA_FLAGS=--xla_force_host_platform_device_count=N`) before the first JAX
+    computation. Results are bitwise the same on any number of devices.
+
+    On each device, `vmap_size` seeds advance together as one vectorised loop
+    (`lax.map(..., batch_size=vmap_size)`); the default, 1, runs them one after
+    the other, which is the fastest layout on XLA CPU (benchmarks/learners.py
+    measures both), and keeps every seed's planning branches real branches
+    (under vmap a seed-dependent `lax.cond` runs both sides for every seed).
 
     Args:
       keys: [B] jax.random keys (or [B, 2] legacy keys).
       vmap_size: seeds advanced together, >= 1.
+      devices: sequence of `jax.Device` to split the seeds over (at most B are
+        used), or None for all of `jax.devices()`.
       Others: as for `train`.
 
     Returns:
-      A `TrainResult` whose fields have a leading [B] axis.
+      A `TrainResult` whose fields have a leading [B] axis (sharded over the
+      devices when there are several).
     """
     vmap_size = _checks.positive_int(vmap_size, "vmap_size")
+    B = _batch_size(keys)
+    _seed_mesh(devices, B)  # validates `devices` before any tracing
     st, hp, env, eval_every, n_curve = _prepare(
         mdp, cfg, start, target, max_iterations, eval_every, v_star
     )
-    return _train_batch(
+    return _run_batch(
         keys,
         env,
         hp,
@@ -654,6 +746,7 @@ def train_batch(
         eval_every=eval_every,
         n_curve=n_curve,
         vmap_size=vmap_size,
+        devices=devices,
     )
 
 
@@ -667,6 +760,7 @@ def time_train(
     target=None,
     repeats: int = 3,
     vmap_size: int = 1,
+    devices=None,
 ) -> float:
     """Median wall-clock seconds of `train(..., eval_every=None,
     max_iterations=iterations)`: the compiled loop only.
@@ -674,7 +768,7 @@ def time_train(
     The run is prepared once (validation, world arrays), compiled by a one-
     iteration warm-up (`max_iterations` is a traced bound, so the timed calls
     reuse that program), then timed `repeats` times. `key` may be a batch of
-    keys: then `train_batch` is timed (with `vmap_size`).
+    keys: then `train_batch` is timed (with `vmap_size` and `devices`).
     """
     repeats = _checks.positive_int(repeats, "repeats")
     iterations = _checks.positive_int(iterations, "iterations")
@@ -687,7 +781,7 @@ def time_train(
     if batched:
 
         def run(n):
-            return _train_batch(
+            return _run_batch(
                 key_arr,
                 env,
                 hp,
@@ -696,6 +790,7 @@ def time_train(
                 eval_every=None,
                 n_curve=n_curve,
                 vmap_size=vmap_size,
+                devices=devices,
             )
     else:
 
