@@ -439,6 +439,26 @@ def cmd_plot(args) -> int:
 # -- parser --------------------------------------------------------------------
 
 
+def _devices_arg(p) -> None:
+    p.add_argument(
+        "--cpu-devices",
+        type=_positive,
+        default=None,
+        metavar="N",
+        help="split the seeds over N host CPU devices (N cores; default: JAX's "
+        "devices as they are, one on a CPU); results are the same for any N",
+    )
+
+
+def _use_cpu_devices(n) -> None:
+    """Must run before the first JAX computation of the process."""
+    if n is None:
+        return
+    import jax
+
+    jax.config.update("jax_num_cpu_devices", int(n))
+
+
 def build_parser() -> argparse.ArgumentParser:
     fmt = argparse.RawDescriptionHelpFormatter
     p = argparse.ArgumentParser(
@@ -481,6 +501,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     d.add_argument("--slip", type=float, default=0.0, help="slip probability")
     d.add_argument("--quiet", action="store_true", help="no progress line")
+    _devices_arg(d)
     d.set_defaults(func=cmd_demo)
 
     t = sub.add_parser(
@@ -497,6 +518,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--seed", type=int, default=0, help="first seed")
     _budget_args(t)
     t.add_argument("--json", metavar="FILE", help="also write the results as JSON")
+    _devices_arg(t)
     t.set_defaults(func=cmd_train)
 
     s = sub.add_parser(
@@ -533,6 +555,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _budget_args(s)
     s.add_argument("--quiet", action="store_true", help="no progress line")
+    _devices_arg(s)
     s.set_defaults(func=cmd_sweep)
 
     pl = sub.add_parser(
@@ -564,6 +587,7 @@ def main(argv=None) -> int:
     if getattr(args, "size", None) is None and args.command == "train" and not args.map:
         parser.error("train needs --map or --size")
     try:
+        _use_cpu_devices(getattr(args, "cpu_devices", None))
         return args.func(args)
     except KeyboardInterrupt:
         print(

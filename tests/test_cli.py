@@ -146,3 +146,20 @@ def test_plot_reads_a_results_file_and_writes_figures_and_a_summary(tmp_path, ca
     lines = (out / "summary.csv").read_text().splitlines()
     assert len(lines) == 1 + 2 * 2  # header + (algorithm x size)
     assert cli.main(["plot", str(tmp_path / "missing.jsonl")]) == 1
+
+
+def test_train_on_two_cpu_devices_gives_the_one_device_result(tmp_path):
+    runs = []
+    for n in ("1", "2"):
+        path = tmp_path / f"t{n}.json"
+        out = subprocess.run(
+            [sys.executable, "-m", "mfpt_jax.cli", "train", "--size", "6x6"]
+            + ["--algorithm", "mfpt_q", "--seeds", "3", "--cpu-devices", n]
+            + ["--json", str(path)],
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
+        assert out.returncode == 0, out.stderr[-2000:]
+        runs.append(json.loads(path.read_text())["runs"])
+    assert runs[0] == runs[1] and len(runs[0]) == 3
