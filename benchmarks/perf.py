@@ -15,8 +15,12 @@ its own), contender and peer on the same model in the same run:
           pymdptoolbox ValueIteration on the same sparse model (same stopping
           threshold, same answer): target >= 10x; value_iteration and mfpt_vi on
           1000x1000: target < 60 s each.
-  goals 3-5 (learners, end to end, sharding) are measured by benchmarks/learners.py
-          and friends; their rows here are read from those result files if present.
+  goals 3-5 (learners, end to end, sharding) take tens of minutes and are measured
+          by their own scripts; their rows are read from those result files:
+            3  results/benchmarks/learners.json (benchmarks/learners.py: JAX vs numba)
+               results/benchmarks/sharding.json (benchmarks/sharding.py: batches)
+            4  results/reproduce_2d_summary.json (benchmarks/reproduce_2d.py)
+            5  results/benchmarks/sharding.json
 
 Timings: compile excluded (a warm-up call, or ahead-of-time compilation for the
 long runs), then the median of several calls, `block_until_ready`. The machine is
@@ -26,6 +30,7 @@ the load average is recorded.
     python benchmarks/perf.py            # every row (~30-60 min on a busy machine)
     python benchmarks/perf.py --quick    # the 10^4..10^5 rows (< 3 min)
     python benchmarks/perf.py --xla-loops   # with XLA:CPU's loop limit raised
+    python benchmarks/perf.py --reuse    # reread goals 3-5 only, keep rows 1-2
 """
 
 from __future__ import annotations
@@ -550,22 +555,120 @@ def goal_rows(quick, timeout):
     return rows
 
 
+def _load(rel):
+    path = ROOT / rel
+    return (json.loads(path.read_text()), rel) if path.exists() else (None, rel)
+
+
+def _per_million(rate):
+    """Seconds per 10^6 updates of a rate, as a timing dict for `row`."""
+    return None if not rate else {"median_s": 1e6 / rate}
+
+
 def learner_rows():
-    """Goals 3-5 from the learners' own result files, if they exist."""
+    """Goals 3-5 from the result files of the learner benchmarks (they run for
+    tens of minutes, so perf.py reads them instead of rerunning them). Rates are
+    shown as seconds per 10^6 updates, so `ratio` = peer s / ours s throughout."""
     rows = []
-    src = ROOT / "results" / "benchmarks" / "learners.json"
-    note = (
-        f"from {src.relative_to(ROOT)}"
-        if src.exists()
-        else ("not measured here: run benchmarks/learners.py")
+    lj, lsrc = _load("results/benchmarks/learners.json")
+    p2 = (lj or {}).get("part2") or {}
+    rows.append(
+        row(
+            3,
+            "Q-learning s/10^6 updates vs numba loop",
+            f"{p2.get('states', '-')} st",
+            _per_million(p2.get("jax_single")),
+            _per_million(p2.get("numba_single")),
+            ">= 0.5 (50 % of numba's updates/s)",
+            None,
+            "",
+            {"source": lsrc, "fast_cpu_loops": (lj or {}).get("fast_cpu_loops")},
+            None,
+            f"from {lsrc}" if lj else f"run benchmarks/learners.py ({lsrc} missing)",
+        )
     )
-    for goal, what in (
-        (3, "Q-learning updates/s vs numba scalar loop"),
-        (4, "MFPT-Q / MFPT-DYNA compute to optimal vs Q / Dyna"),
-        (5, "sweeps sharded over devices"),
-    ):
+    sj, ssrc = _load("results/benchmarks/sharding.json")
+    if sj:
+        one, many = sj["runs"][0], sj["runs"][-1]
+        for alg, m in many["by_algorithm"].items():
+            single = one["by_algorithm"][alg]
+            rows.append(
+                row(
+                    3 if alg == "q_learning" else 5,
+                    f"{alg} {sj['batch']}-seed batch, {many['devices']} dev vs 1 seed",
+                    f"{many['states']} st",
+                    _per_million(m["batch_updates_per_s"]),
+                    _per_million(single["single_updates_per_s"]),
+                    ">= 1 (batch per update not slower); both cores used",
+                    None,
+                    "",
+                    {"source": ssrc, "batch": m, "one_device_batch": single},
+                    None,
+                    f"{m['speedup_vs_one_device']:.2f}x the same batch on 1 device; "
+                    f"from {ssrc}",
+                )
+            )
+    else:
         rows.append(
-            row(goal, what, "-", None, None, "see issue 6", None, "", None, None, note)
+            row(
+                5,
+                "sweeps sharded over devices",
+                "-",
+                None,
+                None,
+                "",
+                None,
+                "",
+                None,
+                None,
+                f"run benchmarks/sharding.py ({ssrc} missing)",
+            )
+        )
+    rj, rsrc = _load("results/reproduce_2d_summary.json")
+    summary = (rj or {}).get("summary", [])
+    med = {(r["algorithm"], r["num_states"]): r for r in summary}
+    for base, var in (("q_learning", "mfpt_q"), ("dyna_q", "mfpt_dyna")):
+        sizes = sorted(n for a, n in med if a == var and (base, n) in med)
+        for n in sizes:
+            b, v = med[(base, n)], med[(var, n)]
+            rows.append(
+                row(
+                    4,
+                    f"{var} compute to optimal vs {base}",
+                    f"{n} st",
+                    {"median_s": v["compute_time_s"]},
+                    {"median_s": b["compute_time_s"]},
+                    ">= 1 (variant no slower), medians of 8 seeds",
+                    None,
+                    "",
+                    {
+                        "source": rsrc,
+                        "iterations": v["iterations_to_optimal"],
+                        "converged": v.get("converged"),
+                    },
+                    {
+                        "iterations": b["iterations_to_optimal"],
+                        "converged": b.get("converged"),
+                    },
+                    f"iterations {v['iterations_to_optimal']:.3g} vs "
+                    f"{b['iterations_to_optimal']:.3g}; from {rsrc}",
+                )
+            )
+    if not summary:
+        rows.append(
+            row(
+                4,
+                "MFPT variants' compute vs baselines",
+                "-",
+                None,
+                None,
+                "",
+                None,
+                "",
+                None,
+                None,
+                f"run benchmarks/reproduce_2d.py ({rsrc} missing)",
+            )
         )
     return rows
 
@@ -606,6 +709,12 @@ def main(argv=None):
         help="raise XLA:CPU's small-while-loop limit in every child (as "
         "mfpt_jax.agents.fast_cpu_loops does; opt-in, not the library default)",
     )
+    p.add_argument(
+        "--reuse",
+        action="store_true",
+        help="keep the goal 1-2 rows of the existing --out file and only reread "
+        "the learner benchmarks' result files (goals 3-5)",
+    )
     p.add_argument("--child", help=argparse.SUPPRESS)
     p.add_argument("--child-out", help=argparse.SUPPRESS)
     p.add_argument("--repeats", type=int, default=3, help=argparse.SUPPRESS)
@@ -620,7 +729,13 @@ def main(argv=None):
         ENV["XLA_FLAGS"] = flags.strip()
     t0 = time.perf_counter()
     load0 = os.getloadavg()
-    rows = goal_rows(a.quick, a.timeout) + learner_rows()
+    if a.reuse:
+        before = json.loads(Path(a.out).read_text())
+        solver_rows = [r for r in before["rows"] if r["goal"] in (1, 2)]
+        meta_before = before["meta"]
+    else:
+        solver_rows, meta_before = goal_rows(a.quick, a.timeout), None
+    rows = solver_rows + learner_rows()
     meta = {
         "jax": jax.__version__,
         "device": str(jax.devices()[0]),
@@ -634,6 +749,8 @@ def main(argv=None):
         "date": time.strftime("%Y-%m-%d %H:%M:%S"),
         "note": "shared 2-core machine, other jobs running: compare within a run",
     }
+    if meta_before is not None:  # the solver rows' own run
+        meta = dict(meta_before, learner_rows_reread=meta["date"])
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
