@@ -11,6 +11,8 @@ file.
     python benchmarks/reproduce_2d.py                   # 10x10 .. 100x100, 8 seeds
 
 Writes into --out (default results/): reproduce_2d.jsonl (one row per seed),
+reproduce_2d_sized.jsonl (MFPT-Q and MFPT-DYNA again with plan_every by the size
+rule `experiments.sized_plan_every`: max(100, S // 2) trials), and
 reproduce_2d_summary.csv/json, reproduce_2d.png.
 
 Every learner runs with XLA:CPU's small-while-loop limit raised
@@ -91,6 +93,17 @@ def main(dim=2, argv=None):
         "slowest learner per iteration)",
     )
     p.add_argument(
+        "--no-sized",
+        action="store_true",
+        help="skip the MFPT variants with plan_every = experiments."
+        "sized_plan_every(S) (written to <name>_sized.jsonl)",
+    )
+    p.add_argument(
+        "--sized-only",
+        action="store_true",
+        help="run only the size-rule cells (the main cells are read, not run)",
+    )
+    p.add_argument(
         "--default-xla",
         action="store_true",
         help="leave XLA:CPU's loop options at their defaults",
@@ -103,21 +116,35 @@ def main(dim=2, argv=None):
     os.makedirs(args.out, exist_ok=True)
     results = os.path.join(args.out, name + ".jsonl")
     t0 = time.perf_counter()
-    rows = ex.scaling_sweep(
-        sides,
-        dim=dim,
-        seeds=range(seeds),
-        algorithms=args.algorithms.split(","),
-        density=args.density,
-        results=results,
-        timing_repeats=args.timing_repeats,
-        max_side=None
-        if args.ps_max_side is None
-        else {"prioritized_sweeping": args.ps_max_side},
-    )
+    if args.sized_only:  # read what the main sweep has finished, run nothing
+        rows = ex.ResultsFile(results).load() if os.path.exists(results) else []
+    else:
+        rows = ex.scaling_sweep(
+            sides,
+            dim=dim,
+            seeds=range(seeds),
+            algorithms=args.algorithms.split(","),
+            density=args.density,
+            results=results,
+            timing_repeats=args.timing_repeats,
+            max_side=None
+            if args.ps_max_side is None
+            else {"prioritized_sweeping": args.ps_max_side},
+        )
+    if not args.no_sized:  # the MFPT variants again, plan_every by the size rule
+        rows = rows + ex.scaling_sweep(
+            sides,
+            dim=dim,
+            seeds=range(seeds),
+            algorithms=[a for a in args.algorithms.split(",") if a in ex.SIZED],
+            density=args.density,
+            results=os.path.join(args.out, name + "_sized.jsonl"),
+            timing_repeats=args.timing_repeats,
+            sized=True,
+        )
     wall = time.perf_counter() - t0
-    summary = ex.summarize(rows)
-    cross = ex.crossovers(summary)
+    summary = ex.summarize(ex.rename_sized(rows))
+    cross = ex.crossovers(summary, pairs=ex.paper.PAIRS + ex.SIZED_PAIRS)
     from mfpt_jax.cli import format_table
 
     print(format_table(summary, by=("algorithm", "num_states")))

@@ -29,6 +29,8 @@ NAMES = {
     "dyna_q": "Dyna-Q",
     "mfpt_dyna": "MFPT-DYNA",
     "prioritized_sweeping": "prioritized sweeping",
+    "mfpt_q_sized": "MFPT-Q (plan_every S/2)",
+    "mfpt_dyna_sized": "MFPT-DYNA (plan_every S/2)",
 }
 COLORS = {
     "q_learning": "tab:blue",
@@ -36,6 +38,8 @@ COLORS = {
     "prioritized_sweeping": "tab:purple",
     "mfpt_q": "tab:green",
     "mfpt_dyna": "darkgreen",
+    "mfpt_q_sized": "tab:red",
+    "mfpt_dyna_sized": "darkred",
 }
 LABELS = {
     "compute_time_s": "compute time to optimal [s]",
@@ -45,8 +49,8 @@ LABELS = {
     "paper_iterations": "iterations (paper criterion)",
     "training_time_s": "training time [s]",
 }
-Q_FAMILY = ("q_learning", "mfpt_q")
-DYNA_FAMILY = ("dyna_q", "mfpt_dyna", "prioritized_sweeping")
+Q_FAMILY = ("q_learning", "mfpt_q", "mfpt_q_sized")
+DYNA_FAMILY = ("dyna_q", "mfpt_dyna", "mfpt_dyna_sized", "prioritized_sweeping")
 MFPT_CLIP = 600.0
 OBSTACLE = "0.55"
 

@@ -9,6 +9,7 @@ import subprocess
 import sys
 import textwrap
 import time
+import types
 from pathlib import Path
 
 import jax
@@ -357,3 +358,42 @@ def test_landscape_starts_unreachable_and_ends_at_the_shortest_path_length():
     assert last["mu"][env.start] == pytest.approx(_bfs_distance(env))
     its = [s["iterations"] for s in stages]
     assert its == sorted(its) and stages[-1]["converged_run"]
+
+
+def test_sized_cells_use_the_size_rule_and_are_renamed(tmp_path):
+    seen = []
+
+    def fake_train_batch(keys, mdp, cfg, **kw):
+        seen.append((cfg.algorithm, cfg.plan_every, mdp.num_states))
+        B = len(keys)
+        z = np.zeros(B, int)
+        return types.SimpleNamespace(
+            iterations_to_optimal=z + 100,
+            trials=z + 1,
+            iterations=z + 100,
+            backups=z,
+            plans=z,
+            paper_iterations=z,
+            converged=np.ones(B, bool),
+            curve_iterations=np.zeros((B, 1), int),
+            curve_gap=np.zeros((B, 1)),
+        )
+
+    fns = (mj.AgentConfig, fake_train_batch, lambda *a, **k: 0.5)
+    rows = ex.scaling_sweep(
+        [6, 30],
+        seeds=range(2),
+        algorithms=["q_learning", "mfpt_q", "mfpt_dyna"],
+        results=tmp_path / "s.jsonl",
+        progress=False,
+        fns=fns,
+        sized=True,
+    )
+    # Only the MFPT variants run, each with plan_every = max(100, S // 2).
+    assert {a for a, _, _ in seen} == {"mfpt_q", "mfpt_dyna"}
+    assert all(pe == max(100, S // 2) for _, pe, S in seen)
+    assert any(pe > 100 for _, pe, _ in seen)
+    names = {r["algorithm"] for r in ex.rename_sized(rows)}
+    assert names == {"mfpt_q_sized", "mfpt_dyna_sized"}
+    plain = {"algorithm": "mfpt_q", "agent": {}}
+    assert ex.rename_sized([plain])[0]["algorithm"] == "mfpt_q"

@@ -4,9 +4,13 @@ from mfpt_jax.experiments.landscape import landscape_stages, learned_landscape
 from mfpt_jax.experiments.metrics import median_coverage, median_interval, summarize
 from mfpt_jax.experiments.paper import (
     AUTHORS_TRIALS_30X30,
+    SIZED,
+    SIZED_PAIRS,
     crossovers,
     default_budget,
+    rename_sized,
     scaling_sweep,
+    sized_plan_every,
 )
 from mfpt_jax.experiments.results import ResultsFile, config_key
 from mfpt_jax.experiments.rollout import rollout
@@ -25,6 +29,8 @@ from mfpt_jax.experiments.worlds import (
 __all__ = [
     "AUTHORS_TRIALS_30X30",
     "BLOCKS_2D",
+    "SIZED",
+    "SIZED_PAIRS",
     "WALLS_3D",
     "Cell",
     "Progress",
@@ -42,10 +48,12 @@ __all__ = [
     "median_coverage",
     "median_interval",
     "random_grid",
+    "rename_sized",
     "rasterize",
     "rollout",
     "run_cell",
     "run_sweep",
     "scaling_sweep",
+    "sized_plan_every",
     "summarize",
 ]

@@ -15,6 +15,27 @@ from mfpt_jax.experiments.worlds import make_env, random_grid
 
 ALGORITHMS = ("q_learning", "dyna_q", "prioritized_sweeping", "mfpt_q", "mfpt_dyna")
 PAIRS = (("q_learning", "mfpt_q"), ("dyna_q", "mfpt_dyna"))
+SIZED = {"mfpt_q": "mfpt_q_sized", "mfpt_dyna": "mfpt_dyna_sized"}
+SIZED_PAIRS = (("q_learning", "mfpt_q_sized"), ("dyna_q", "mfpt_dyna_sized"))
+
+
+def sized_plan_every(num_states: int) -> int:
+    """The size rule for `AgentConfig.plan_every` (trials between MFPT plans in
+    episodic sampling): max(100, S // 2), i.e. the authors' 100 trials on small
+    worlds and a plan per ~S/2 trials (~20 visits per state at ~40 steps per
+    trial) on large ones.
+
+    Why: in episodic sampling an exact plan makes the greedy half of the
+    epsilon-greedy behaviour head straight for the goal, which ends trials and
+    narrows what the agent tries; planning too often costs samples, not only
+    compute. Measured on the 30 x 30 grid (725 states, 8 seeds, median
+    iterations to optimal): MFPT-Q 583k / 100k / 95k / 270k and MFPT-DYNA
+    336k / 288k / 93k / 106k at plan_every 20 / 100 / 400 / 1600 trials
+    (Dyna-Q: 176k). benchmarks/reproduce_2d.py runs the MFPT variants with
+    both the authors' 100 and this rule.
+    """
+    return max(100, int(num_states) // 2)
+
 
 # Trials to converge on the 30x30 grid recorded by the authors' released code.
 AUTHORS_TRIALS_30X30 = {
@@ -63,12 +84,15 @@ def scaling_sweep(
     progress: bool = True,
     fns=None,
     max_side: dict | None = None,
+    sized: bool = False,
 ) -> list[dict]:
     """Fig. 3 (dim=2) / Fig. 5 (dim=3): every algorithm on random grids of side
     `sides`, resumable through the `results` file. Returns the rows.
 
     `max_side` ({algorithm: side}) leaves an algorithm out above that side (for a
-    learner too slow to run at every size).
+    learner too slow to run at every size). `sized=True` runs the MFPT variants
+    among `algorithms` with `plan_every = sized_plan_every(S)` instead (pass
+    only those); their rows are renamed with `SIZED` by `rename_sized`.
     """
     max_side = max_side or {}
     envs = [random_grid((n,) * dim, density, map_seed) for n in sides]
@@ -78,16 +102,33 @@ def scaling_sweep(
         S = states[id(e)]
         side = e["shape"][0]
         algs = [a for a in algorithms if side <= max_side.get(a, side)]
+        if sized:
+            algs = [a for a in algs if a in SIZED]
+            cell_agent = dict(agent or {}, plan_every=sized_plan_every(S))
+        else:
+            cell_agent = agent
         cells += grid(
             algs,
             [e],
             seeds,
             max_iterations=lambda _e, a, S=S: budget(S, a)[0],
             eval_every=lambda _e, a, S=S: budget(S, a)[1],
-            agent=agent,
+            agent=cell_agent,
             timing_repeats=timing_repeats,
         )
     return run_sweep(cells, results, progress=progress, fns=fns)
+
+
+def rename_sized(rows: Sequence[dict]) -> list[dict]:
+    """Rows of MFPT variants run with the size rule, renamed (`SIZED`) so that
+    summaries and figures keep them apart from the authors' plan_every."""
+    out = []
+    for r in rows:
+        pe = (r.get("agent") or {}).get("plan_every")
+        if r["algorithm"] in SIZED and pe is not None:
+            r = dict(r, algorithm=SIZED[r["algorithm"]])
+        out.append(r)
+    return out
 
 
 def crossovers(summary: Sequence[dict], pairs=PAIRS, metric="compute_time_s"):
