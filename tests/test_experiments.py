@@ -9,7 +9,6 @@ import subprocess
 import sys
 import textwrap
 import time
-import types
 from pathlib import Path
 
 import jax
@@ -362,31 +361,19 @@ def test_landscape_starts_unreachable_and_ends_at_the_shortest_path_length():
 
 def test_sized_cells_use_the_size_rule_and_are_renamed(tmp_path):
     seen = []
+    _, train_batch, time_train = make_fns()
 
-    def fake_train_batch(keys, mdp, cfg, **kw):
+    def recording_train_batch(keys, mdp, cfg, **kw):
         seen.append((cfg.algorithm, cfg.plan_every, mdp.num_states))
-        B = len(keys)
-        z = np.zeros(B, int)
-        return types.SimpleNamespace(
-            iterations_to_optimal=z + 100,
-            trials=z + 1,
-            iterations=z + 100,
-            backups=z,
-            plans=z,
-            paper_iterations=z,
-            converged=np.ones(B, bool),
-            curve_iterations=np.zeros((B, 1), int),
-            curve_gap=np.zeros((B, 1)),
-        )
+        return train_batch(keys, mdp, cfg, **kw)
 
-    fns = (mj.AgentConfig, fake_train_batch, lambda *a, **k: 0.5)
     rows = ex.scaling_sweep(
         [6, 30],
         seeds=range(2),
         algorithms=["q_learning", "mfpt_q", "mfpt_dyna"],
         results=tmp_path / "s.jsonl",
         progress=False,
-        fns=fns,
+        fns=(mj.AgentConfig, recording_train_batch, time_train),
         sized=True,
     )
     # Only the MFPT variants run, each with plan_every = max(100, S // 2).
