@@ -439,24 +439,41 @@ def cmd_plot(args) -> int:
 # -- parser --------------------------------------------------------------------
 
 
-def _devices_arg(p) -> None:
+def _devices_arg(p, default=None) -> None:
+    what = (
+        f"default {default}, the cores of this machine"
+        if default
+        else "default: JAX's devices as they are, one on a CPU"
+    )
     p.add_argument(
         "--cpu-devices",
         type=_positive,
-        default=None,
+        default=default,
         metavar="N",
-        help="split the seeds over N host CPU devices (N cores; default: JAX's "
-        "devices as they are, one on a CPU); results are the same for any N",
+        help=f"split the seeds over N host CPU devices (N cores; {what}); "
+        "results are the same for any N",
     )
 
 
 def _use_cpu_devices(n) -> None:
-    """Must run before the first JAX computation of the process."""
+    """Asks for n host CPU devices; JAX takes it only before its first
+    computation (a command run from a live session keeps the devices it has)."""
     if n is None:
         return
+    import warnings
+
     import jax
 
-    jax.config.update("jax_num_cpu_devices", int(n))
+    try:
+        jax.config.update("jax_num_cpu_devices", int(n))
+    except RuntimeError:
+        if len(jax.devices("cpu")) != int(n):
+            warnings.warn(
+                f"--cpu-devices {n}: JAX has already started with "
+                f"{len(jax.devices('cpu'))} CPU device(s); keeping those",
+                RuntimeWarning,
+                stacklevel=2,
+            )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -501,7 +518,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     d.add_argument("--slip", type=float, default=0.0, help="slip probability")
     d.add_argument("--quiet", action="store_true", help="no progress line")
-    _devices_arg(d)
+    _devices_arg(d, default=os.cpu_count() or 1)
     d.set_defaults(func=cmd_demo)
 
     t = sub.add_parser(
