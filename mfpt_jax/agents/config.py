@@ -87,6 +87,9 @@ class AgentConfig:
         pops (prioritized_sweeping) per iteration.
       plan_every: MFPT-VI runs on the learned model every `plan_every` trials
         (episodic sampling) or iterations (uniform sampling); mfpt_q, mfpt_dyna.
+        100 trials is the authors' protocol; on worlds past a few hundred states
+        `experiments.sized_plan_every(S)` (max(100, S // 2)) needs fewer samples
+        and far less compute (benchmarks/reproduce_2d.py runs both).
       mfpt_every: the MFPT sweep order is recomputed every `mfpt_every` plans.
       sweeps_per_plan: Gauss-Seidel sweeps in MFPT order per plan.
       max_trial_steps: steps after which an episodic trial is cut off.
