@@ -93,6 +93,12 @@ def main(dim=2, argv=None):
         "slowest learner per iteration)",
     )
     p.add_argument(
+        "--max-side",
+        default="",
+        metavar="ALG=SIDE,...",
+        help="leave an algorithm out above a side, e.g. mfpt_dyna=50",
+    )
+    p.add_argument(
         "--no-sized",
         action="store_true",
         help="skip the MFPT variants with plan_every = experiments."
@@ -115,6 +121,11 @@ def main(dim=2, argv=None):
     name = setup["name"] + ("_quick" if args.quick else "")
     os.makedirs(args.out, exist_ok=True)
     results = os.path.join(args.out, name + ".jsonl")
+    max_side = {
+        a: int(n) for a, n in (kv.split("=") for kv in args.max_side.split(",") if kv)
+    }
+    if args.ps_max_side is not None:
+        max_side["prioritized_sweeping"] = args.ps_max_side
     t0 = time.perf_counter()
     if args.sized_only:  # read what the main sweep has finished, run nothing
         rows = ex.ResultsFile(results).load() if os.path.exists(results) else []
@@ -127,9 +138,7 @@ def main(dim=2, argv=None):
             density=args.density,
             results=results,
             timing_repeats=args.timing_repeats,
-            max_side=None
-            if args.ps_max_side is None
-            else {"prioritized_sweeping": args.ps_max_side},
+            max_side=max_side,
         )
     if not args.no_sized:  # the MFPT variants again, plan_every by the size rule
         rows = rows + ex.scaling_sweep(
