@@ -149,6 +149,7 @@ def main(dim=2, argv=None):
             density=args.density,
             results=os.path.join(args.out, name + "_sized.jsonl"),
             timing_repeats=args.timing_repeats,
+            max_side=max_side,
             sized=True,
         )
     wall = time.perf_counter() - t0
