@@ -6,7 +6,7 @@ seeds, `plan_every` in trials; median iterations to the optimal policy and
 compute seconds (exactly that many iterations re-timed without evaluation).
 This is the measurement behind `experiments.sized_plan_every`.
 
-    python benchmarks/plan_every.py                    # 30x30, plan_every 20,100,400,1600
+    python benchmarks/plan_every.py        # 30x30, plan_every 20,100,400,1600
     python benchmarks/plan_every.py --side 20 --values 50,100,200
 
 Writes results/benchmarks/plan_every_<side>.json and prints a table.
