@@ -96,7 +96,8 @@ def main(dim=2, argv=None):
         "--max-side",
         default="",
         metavar="ALG=SIDE,...",
-        help="leave an algorithm out above a side, e.g. mfpt_dyna=50",
+        help="leave an algorithm out above a side, e.g. mfpt_dyna=50 (the size-"
+        "rule cells go by their own names, e.g. mfpt_dyna_sized=13)",
     )
     p.add_argument(
         "--no-sized",
@@ -149,7 +150,9 @@ def main(dim=2, argv=None):
             density=args.density,
             results=os.path.join(args.out, name + "_sized.jsonl"),
             timing_repeats=args.timing_repeats,
-            max_side=max_side,
+            max_side={
+                a: max_side[ex.SIZED[a]] for a in ex.SIZED if ex.SIZED[a] in max_side
+            },
             sized=True,
         )
     wall = time.perf_counter() - t0
