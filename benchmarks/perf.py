@@ -627,7 +627,9 @@ def learner_rows():
     rj, rsrc = _load("results/reproduce_2d_summary.json")
     summary = (rj or {}).get("summary", [])
     med = {(r["algorithm"], r["num_states"]): r for r in summary}
-    for base, var in (("q_learning", "mfpt_q"), ("dyna_q", "mfpt_dyna")):
+    pairs = (("q_learning", "mfpt_q"), ("dyna_q", "mfpt_dyna"))
+    pairs += (("q_learning", "mfpt_q_sized"), ("dyna_q", "mfpt_dyna_sized"))
+    for base, var in pairs:
         sizes = sorted(n for a, n in med if a == var and (base, n) in med)
         for n in sizes:
             b, v = med[(base, n)], med[(var, n)]
