@@ -25,9 +25,9 @@ import jax.numpy as jnp
 from jax import lax
 
 # `method="auto"` of the MFPT solves (`mfpt`, `mfpt_vi`, the learners' plans) is
-# dense up to this many states. Measured (benchmarks/solvers.py --crossover, greedy
-# policies of 2D grids, float64): dense 0.11 / 0.34 / 1.1 / 10 ms against iterative
-# 0.24 / 0.20 / 0.18 / 0.27 ms at 81 / 160 / 319 / 725 states.
+# dense up to this many states. Measured on the greedy optimal policies of random
+# 2D grids (float64, jitted `mfpt`, median of 5 calls): dense 0.11 / 0.34 / 1.1 / 10
+# ms against iterative 0.24 / 0.20 / 0.18 / 0.27 ms at 81 / 160 / 319 / 725 states.
 DENSE_MAX_STATES = 128
 # Policy evaluation (`policy_evaluation`, the learners' evaluation points) stays
 # dense further: it meets arbitrary, cyclic early policies, where a Gauss-Seidel
