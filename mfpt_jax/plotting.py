@@ -169,7 +169,10 @@ def training_time(
 ) -> Figure:
     """Fig. 7: training time = iterations x step_time_s + compute, as stacked bars
     (lower part: time moving in the world; upper, hatched part: compute, also
-    written above each bar) per world size."""
+    written above each bar) per world size. Algorithms absent from `summary` are
+    left out."""
+    present = {s.get("algorithm") for s in summary}
+    families = [[a for a in fam if a in present] or list(fam) for fam in families]
     fig, axes = _fig(1, len(families), size=(4.8, 3.4))
     sizes = sorted({s[x] for s in summary})
     for ax, fam in zip(axes[0], families, strict=True):
