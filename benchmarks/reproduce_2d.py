@@ -146,7 +146,7 @@ def main(dim=2, argv=None):
             sides,
             dim=dim,
             seeds=range(seeds),
-            algorithms=[a for a in args.algorithms.split(",") if a in ex.SIZED],
+            algorithms=args.algorithms.split(","),
             density=args.density,
             results=os.path.join(args.out, name + "_sized.jsonl"),
             timing_repeats=args.timing_repeats,

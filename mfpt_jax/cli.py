@@ -384,6 +384,7 @@ def cmd_train(args) -> int:
                     "algorithm": args.algorithm,
                     "max_iterations": max_it,
                     "eval_every": every,
+                    "devices": jax.device_count(),
                     "runs": out,
                 },
                 f,

@@ -9,6 +9,7 @@ import the helpers with `from conftest import ...`.
 from __future__ import annotations
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -56,6 +57,18 @@ def random_dense_mdp(rng, S, A, max_succ, n_terminal=1):
     terminal = np.zeros(S, bool)
     terminal[rng.choice(S, size=n_terminal, replace=False)] = True
     return P, R, terminal
+
+
+def successor_lists(P, K):
+    """Successor-list arrays (int32 [n, K], float [n, K]) of a dense chain P."""
+    n = P.shape[0]
+    nxt = np.zeros((n, K), np.int32)
+    prob = np.zeros((n, K))
+    for s in range(n):
+        succ = np.flatnonzero(P[s])
+        nxt[s, : len(succ)] = succ
+        prob[s, : len(succ)] = P[s, succ]
+    return jnp.asarray(nxt), jnp.asarray(prob)
 
 
 def random_chain(rng, S, max_succ):

@@ -3,7 +3,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
-from conftest import can_reach, hit_probability, random_chain
+from conftest import can_reach, hit_probability, random_chain, successor_lists
 
 from mfpt_jax import chain
 
@@ -14,16 +14,6 @@ reaches = jax.jit(chain.reaches)
 almost_sure = jax.jit(chain.almost_sure)
 solve_dense = jax.jit(chain.solve_dense)
 solve_iterative = jax.jit(chain.solve_iterative, static_argnames=("max_iters",))
-
-
-def successor_lists(P):
-    nxt = np.zeros((S, K), np.int32)
-    prob = np.zeros((S, K))
-    for s in range(S):
-        succ = np.flatnonzero(P[s])
-        nxt[s, : len(succ)] = succ
-        prob[s, : len(succ)] = P[s, succ]
-    return jnp.asarray(nxt), jnp.asarray(prob)
 
 
 def chains(n=12, seed=0):
@@ -41,14 +31,14 @@ def chains(n=12, seed=0):
 
 def test_reaches_matches_breadth_first_search():
     for P, seed_mask in chains():
-        nxt, prob = successor_lists(P)
+        nxt, prob = successor_lists(P, K)
         got = np.asarray(reaches(nxt, prob, jnp.asarray(seed_mask)))
         np.testing.assert_array_equal(got, can_reach(P, seed_mask))
 
 
 def test_reaches_ignores_padding_slots_with_zero_probability():
     P = np.eye(S)
-    nxt, prob = successor_lists(P)
+    nxt, prob = successor_lists(P, K)
     nxt = nxt.at[:, 1:].set(0)  # padding points at state 0 with prob 0
     got = reaches(nxt, prob, jnp.arange(S) == 0)
     assert np.asarray(got).tolist() == [True] + [False] * (S - 1)
@@ -61,7 +51,7 @@ def test_almost_sure_is_where_the_hitting_probability_is_one():
         Pa[target] = 0
         Pa[target, np.flatnonzero(target)] = 1  # target absorbing, as in mfpt
         h = hit_probability(Pa, target)
-        nxt, prob = successor_lists(Pa)
+        nxt, prob = successor_lists(Pa, K)
         got = np.asarray(almost_sure(nxt, prob, jnp.asarray(target)))
         np.testing.assert_array_equal(got, h > 1 - 1e-12)
         seen_partial |= bool(np.any((h > 1e-9) & (h < 1 - 1e-9)))
@@ -71,7 +61,7 @@ def test_almost_sure_is_where_the_hitting_probability_is_one():
 def test_dense_and_iterative_solves_match_numpy():
     rng = np.random.default_rng(2)
     for P, _ in chains(n=4, seed=3):
-        nxt, prob = successor_lists(P)
+        nxt, prob = successor_lists(P, K)
         active = rng.random(S) < 0.7
         b = rng.normal(size=S)
         c = 0.9

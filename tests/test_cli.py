@@ -161,5 +161,7 @@ def test_train_on_two_cpu_devices_gives_the_one_device_result(tmp_path):
             timeout=600,
         )
         assert out.returncode == 0, out.stderr[-2000:]
-        runs.append(json.loads(path.read_text())["runs"])
+        written = json.loads(path.read_text())
+        assert written["devices"] == int(n)
+        runs.append(written["runs"])
     assert runs[0] == runs[1] and len(runs[0]) == 3

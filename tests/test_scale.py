@@ -23,6 +23,7 @@ from conftest import (
     oracle_vi,
     random_chain,
     random_dense_mdp,
+    successor_lists,
 )
 
 import mfpt_jax as mj
@@ -36,17 +37,6 @@ almost_sure_levels = jax.jit(chain.almost_sure_levels)
 solve_ordered = jax.jit(
     chain.solve_ordered, static_argnames=("tol", "max_iters", "chunks")
 )
-
-
-def successor_lists(P, K=K):
-    n = P.shape[0]
-    nxt = np.zeros((n, K), np.int32)
-    prob = np.zeros((n, K))
-    for s in range(n):
-        succ = np.flatnonzero(P[s])
-        nxt[s, : len(succ)] = succ
-        prob[s, : len(succ)] = P[s, succ]
-    return jnp.asarray(nxt), jnp.asarray(prob)
 
 
 def trap_chains(n=10, seed=0):
@@ -79,7 +69,7 @@ def corridor_chain(n, p_back):
 
 def test_reach_levels_marks_exactly_the_states_a_breadth_first_search_finds():
     for P, target in trap_chains():
-        nxt, prob = successor_lists(P)
+        nxt, prob = successor_lists(P, K)
         marked, level = reach_levels(nxt, prob, jnp.asarray(target))
         np.testing.assert_array_equal(marked, can_reach(P, target))
         assert np.all(np.asarray(level)[np.asarray(target)] == 0)
@@ -87,7 +77,7 @@ def test_reach_levels_marks_exactly_the_states_a_breadth_first_search_finds():
 
 def test_every_level_is_the_length_of_a_real_path_into_the_seed():
     for P, target in trap_chains(seed=1):
-        nxt, prob = successor_lists(P)
+        nxt, prob = successor_lists(P, K)
         marked, level = (np.asarray(x) for x in reach_levels(nxt, prob, target))
         nx, pr = np.asarray(nxt), np.asarray(prob)
         for s in np.flatnonzero(marked & ~target):
@@ -97,7 +87,7 @@ def test_every_level_is_the_length_of_a_real_path_into_the_seed():
 
 def test_blocked_states_are_never_marked_through_their_successors():
     P = corridor_chain(S, 0.2)
-    nxt, prob = successor_lists(P)
+    nxt, prob = successor_lists(P, K)
     seed = jnp.arange(S) == 0
     blocked = jnp.arange(S) == 10
     marked, _ = reach_levels(nxt, prob, seed, blocked)
@@ -114,7 +104,7 @@ def test_almost_sure_set_is_exact_where_floating_point_cannot_tell():
     P[S - 1, S - 1] = 1
     target = np.arange(S) == 0
     P = absorbing(P, target)
-    nxt, prob = successor_lists(P)
+    nxt, prob = successor_lists(P, K)
     sure, level = almost_sure_levels(nxt, prob, jnp.asarray(target))
     want = ~can_reach(P, ~can_reach(P, target))  # no path into the doomed set
     assert want.tolist() == [True] + [False] * (S - 1)
@@ -122,7 +112,7 @@ def test_almost_sure_set_is_exact_where_floating_point_cannot_tell():
     assert np.asarray(level)[1 : S - 1].tolist() == list(range(1, S - 1))
     # and where the trap is unreachable, everything is sure
     P2 = absorbing(corridor_chain(S, 0.3), target)
-    sure2, _ = almost_sure_levels(*successor_lists(P2), jnp.asarray(target))
+    sure2, _ = almost_sure_levels(*successor_lists(P2, K), jnp.asarray(target))
     h = hit_probability(P2, target)
     np.testing.assert_array_equal(sure2, h > 1 - 1e-9)
     assert bool(np.all(sure2))
@@ -136,7 +126,7 @@ def test_almost_sure_set_is_exact_where_floating_point_cannot_tell():
 def test_solve_ordered_matches_a_dense_solve_and_its_residual_bound(chunks):
     rng = np.random.default_rng(2)
     for P, _ in trap_chains(n=4, seed=3):
-        nxt, prob = successor_lists(P)
+        nxt, prob = successor_lists(P, K)
         active = rng.random(S) < 0.8
         b = rng.normal(size=S)
         c = 0.95
@@ -165,7 +155,7 @@ def test_solve_ordered_error_is_within_tol_times_mu_state_by_state():
     # loose tol so the bound is tight enough to fail if it were wrong.
     P = corridor_chain(S, 0.45)  # slow: a near-symmetric walk
     Pa = absorbing(P, np.arange(S) == 0)
-    nxt, prob = successor_lists(Pa)
+    nxt, prob = successor_lists(Pa, K)
     active = jnp.arange(S) > 0
     target = np.arange(S) == 0
     mu = oracle_mfpt(Pa, target)

@@ -667,13 +667,13 @@ def _batch_size(keys) -> int:
 
 
 def _run_batch(
-    keys, env, hp, max_iterations, *, st, eval_every, n_curve, vmap_size, devices
+    keys, env, hp, max_iterations, *, st, eval_every, n_curve, vmap_size, mesh
 ):
-    """`_train_batch` over `devices`: the batch is padded (with copies of the first
-    key) to a multiple of the device count and the padding dropped again."""
-    B = _batch_size(keys)
-    mesh = _seed_mesh(devices, B)
+    """`_train_batch` over `mesh` (from `_seed_mesh`): the batch is padded (with
+    copies of the first key) to a multiple of the device count and the padding
+    dropped again."""
     keys = jnp.asarray(keys)
+    B = keys.shape[0]
     pad = 0 if mesh is None else (-B) % mesh.size
     if pad:
         keys = jnp.concatenate([keys, jnp.repeat(keys[:1], pad, axis=0)])
@@ -732,8 +732,7 @@ def train_batch(
       devices when there are several).
     """
     vmap_size = _checks.positive_int(vmap_size, "vmap_size")
-    B = _batch_size(keys)
-    _seed_mesh(devices, B)  # validates `devices` before any tracing
+    mesh = _seed_mesh(devices, _batch_size(keys))  # checked before any tracing
     st, hp, env, eval_every, n_curve = _prepare(
         mdp, cfg, start, target, max_iterations, eval_every, v_star
     )
@@ -746,7 +745,7 @@ def train_batch(
         eval_every=eval_every,
         n_curve=n_curve,
         vmap_size=vmap_size,
-        devices=devices,
+        mesh=mesh,
     )
 
 
@@ -779,6 +778,7 @@ def time_train(
     v0 = jnp.zeros(mdp.num_states, mdp.dtype)  # unused without evaluation
     st, hp, env, _, n_curve = _prepare(mdp, cfg, start, target, 1, None, v0)
     if batched:
+        mesh = _seed_mesh(devices, _batch_size(key_arr))
 
         def run(n):
             return _run_batch(
@@ -790,7 +790,7 @@ def time_train(
                 eval_every=None,
                 n_curve=n_curve,
                 vmap_size=vmap_size,
-                devices=devices,
+                mesh=mesh,
             )
     else:
 

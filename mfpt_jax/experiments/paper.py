@@ -28,7 +28,8 @@ def sized_plan_every(num_states: int) -> int:
     Why: in episodic sampling an exact plan makes the greedy half of the
     epsilon-greedy behaviour head straight for the goal, which ends trials and
     narrows what the agent tries; planning too often costs samples, not only
-    compute. Measured on the 30 x 30 grid (725 states, 8 seeds, median
+    compute. Measured by `python benchmarks/plan_every.py` on the 30 x 30 grid
+    (725 states, 8 seeds, median
     iterations to optimal): MFPT-Q 583k / 100k / 95k / 270k and MFPT-DYNA
     336k / 288k / 93k / 106k at plan_every 20 / 100 / 400 / 1600 trials
     (Dyna-Q: 176k). benchmarks/reproduce_2d.py runs the MFPT variants with
@@ -90,9 +91,9 @@ def scaling_sweep(
     `sides`, resumable through the `results` file. Returns the rows.
 
     `max_side` ({algorithm: side}) leaves an algorithm out above that side (for a
-    learner too slow to run at every size). `sized=True` runs the MFPT variants
-    among `algorithms` with `plan_every = sized_plan_every(S)` instead (pass
-    only those); their rows are renamed with `SIZED` by `rename_sized`.
+    learner too slow to run at every size). `sized=True` runs only the MFPT
+    variants among `algorithms`, with `plan_every = sized_plan_every(S)`; their
+    rows are renamed with `SIZED` by `rename_sized`.
     """
     max_side = max_side or {}
     envs = [random_grid((n,) * dim, density, map_seed) for n in sides]
