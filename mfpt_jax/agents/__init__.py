@@ -4,6 +4,7 @@ from mfpt_jax.agents.config import ALGORITHMS, AgentConfig
 from mfpt_jax.agents.cpu import fast_cpu_loops
 from mfpt_jax.agents.learn import (
     TrainResult,
+    UnreachableTargetWarning,
     optimal_values,
     time_train,
     train,
@@ -24,6 +25,7 @@ __all__ = [
     "AgentConfig",
     "LearnedModel",
     "TrainResult",
+    "UnreachableTargetWarning",
     "canonical_slots",
     "estimate",
     "fast_cpu_loops",

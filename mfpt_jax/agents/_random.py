@@ -62,3 +62,18 @@ def below(w, n) -> jax.Array:
     m1 = wh * nl + ((wl * nl) >> 16)
     m2 = wl * nh + (m1 & 0xFFFF)
     return (wh * nh + (m1 >> 16) + (m2 >> 16)).astype(jnp.int32)
+
+
+PLAN_COUNTER = 0xFFFFFFFE  # the "iteration" whose words key the plans
+
+
+def plan_words(kp, plan, rnd, n: int) -> jax.Array:
+    """uint32 [n, 2] words of round `rnd` of plan number `plan` (one row per
+    state): threefry2x32 under a key drawn from (PLAN_COUNTER, plan), so they
+    never coincide with the hot loop's (iteration, slot) words."""
+    pk = threefry_2x32(
+        kp, jnp.stack([jnp.uint32(PLAN_COUNTER), jnp.asarray(plan).astype(jnp.uint32)])
+    )
+    r = jnp.broadcast_to(jnp.asarray(rnd).astype(jnp.uint32), (n,))
+    out = threefry_2x32(pk, jnp.concatenate([r, jnp.arange(n, dtype=jnp.uint32)]))
+    return jnp.stack([out[:n], out[n:]], -1)

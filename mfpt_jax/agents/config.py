@@ -19,6 +19,7 @@ ALGORITHMS = ("q_learning", "dyna_q", "mfpt_q", "mfpt_dyna", "prioritized_sweepi
 SAMPLING = ("episodic", "uniform")
 START_MODES = ("random", "start")
 MFPT_METHODS = ("auto", "dense", "iterative")
+PLAN_ORDERS = ("mfpt", "index", "random", "reverse")
 
 # Which planners each algorithm composes with the real-experience Q update.
 _USES_MODEL = {"dyna_q", "mfpt_q", "mfpt_dyna", "prioritized_sweeping"}
@@ -68,7 +69,7 @@ def _choice(x, name, allowed):
 
 @dataclasses.dataclass(frozen=True)
 class AgentConfig:
-    """How an agent learns (DESIGN.md section 4, "Agents" and "Defaults").
+    """How an agent learns (docs/design.md, "Agents" and "Defaults").
 
     Every algorithm does the Q-learning update on each real transition; the
     model-based ones add planning on their learned model.
@@ -91,14 +92,29 @@ class AgentConfig:
         `experiments.sized_plan_every(S)` (max(100, S // 2)) needs fewer samples
         and far less compute (benchmarks/reproduce_2d.py runs both).
       mfpt_every: the MFPT sweep order is recomputed every `mfpt_every` plans.
-      sweeps_per_plan: Gauss-Seidel sweeps in MFPT order per plan.
+      sweeps_per_plan: Gauss-Seidel sweeps in MFPT order per plan (with
+        `plan_tol`: the most sweeps of one plan).
+      plan_order: the sweep order of a plan (mfpt_q, mfpt_dyna): "mfpt"
+        (increasing MFPT of the learned model's greedy policy: the paper),
+        "index" (state index), "random" (a fresh random permutation each time the
+        order is recomputed), "reverse" (decreasing MFPT, unreachable first). The
+        ablation of the paper's claim that the ordering is what accelerates.
+      plan_tol: None (the authors' code: exactly `sweeps_per_plan` sweeps per
+        plan) or the paper's literal Algorithm 1: each plan repeats {MFPT order
+        of the current greedy policy; one sweep} until the sup-norm change of V
+        is <= plan_tol (absolute, as the paper's epsilon), at most
+        `sweeps_per_plan` times. `AgentConfig.algorithm1()` builds that protocol.
       max_trial_steps: steps after which an episodic trial is cut off.
       start_mode: "random" (trials start at a uniformly random non-terminal state)
         | "start" (trials start at `train(start=...)`).
-      tol: the greedy policy is optimal when max_s (V*(s) - V^pi(s)) <= tol on the
-        evaluated states (DESIGN.md "Convergence").
+      tol: relative optimality tolerance: the greedy policy is optimal when
+        max_s (V*(s) - V^pi(s)) <= tol * scale on the evaluated states, where
+        scale = max |V*(s)| over them (the task's value scale; docs/design.md
+        "Convergence"). Multiplying every reward by c > 0 leaves the iterations
+        to optimal unchanged. The default 1e-4 is an absolute 0.01 on the
+        paper's grids (goal reward 100).
       dq_tol: the paper's criterion: sup-norm change of Q between evaluation
-        points below this.
+        points below dq_tol * scale (relative, as `tol`).
       q_init: initial Q of every non-terminal pair (terminal rows are 0).
       ps_threshold: prioritized sweeping queues pairs whose priority (|TD error|
         through the learned model) exceeds this, and stops popping below it.
@@ -117,10 +133,12 @@ class AgentConfig:
     plan_every: int = 100
     mfpt_every: int = 1
     sweeps_per_plan: int = 2
+    plan_order: str = "mfpt"
+    plan_tol: float | None = None
     max_trial_steps: int = 50
     start_mode: str = "random"
-    tol: float = 1e-2
-    dq_tol: float = 1e-4
+    tol: float = 1e-4
+    dq_tol: float = 1e-6
     q_init: float = 0.0
     ps_threshold: float = 1e-6
     mfpt_method: str = "auto"
@@ -132,6 +150,9 @@ class AgentConfig:
         _choice(self.start_mode, "start_mode", START_MODES)
         _choice(self.mfpt_method, "mfpt_method", MFPT_METHODS)
         _choice(self.eval_method, "eval_method", MFPT_METHODS)
+        _choice(self.plan_order, "plan_order", PLAN_ORDERS)
+        if self.plan_tol is not None:
+            _float(self.plan_tol, "plan_tol", nonnegative=True)
         _schedule_or_float(self.alpha, "alpha", 0.0, 1.0, lo_open=True)
         _schedule_or_float(self.epsilon, "epsilon", 0.0, 1.0, lo_open=False)
         _int(self.planning_steps, "planning_steps", 0)
@@ -143,6 +164,27 @@ class AgentConfig:
         _float(self.dq_tol, "dq_tol", positive=True)
         _float(self.q_init, "q_init")
         _float(self.ps_threshold, "ps_threshold", nonnegative=True)
+
+    @classmethod
+    def algorithm1(
+        cls, algorithm: str = "mfpt_q", plan_tol: float = 1e-6, **changes
+    ) -> AgentConfig:
+        """The paper's literal Algorithm 1 (mfpt_q) / 2 (mfpt_dyna): every
+        iteration a uniformly random state, then MFPT-VI on the learned model
+        until the sup-norm change of V is <= plan_tol (at most 1000 sweeps)."""
+        if algorithm not in _USES_MFPT:
+            raise ValueError(
+                f"algorithm must be one of {sorted(_USES_MFPT)}, got {algorithm!r}"
+            )
+        base = dict(
+            algorithm=algorithm,
+            sampling="uniform",
+            plan_every=1,
+            mfpt_every=1,
+            plan_tol=plan_tol,
+            sweeps_per_plan=1000,
+        )
+        return cls(**{**base, **changes})
 
     @property
     def uses_model(self) -> bool:
@@ -177,6 +219,8 @@ class Static(NamedTuple):
     max_trial_steps: int
     mfpt_method: str
     eval_method: str
+    plan_order: str
+    plan_until: bool  # plan_tol is set (the paper's literal Algorithm 1)
     alpha_fn: Any  # callable schedule, or None (constant in `Hyper.alpha`)
     epsilon_fn: Any
     discounted: bool = False  # the MDP's gamma is known to be < 1 (set by train)
@@ -196,6 +240,7 @@ class Hyper(NamedTuple):
     dq_tol: Any  # float []
     q_init: Any  # float []
     ps_threshold: Any  # float []
+    plan_tol: Any  # float [] (0 when unused)
 
 
 def split_config(cfg: AgentConfig) -> tuple[Static, Hyper]:
@@ -215,6 +260,8 @@ def split_config(cfg: AgentConfig) -> tuple[Static, Hyper]:
         max_trial_steps=cfg.max_trial_steps,
         mfpt_method=cfg.mfpt_method,
         eval_method=cfg.eval_method,
+        plan_order=cfg.plan_order,
+        plan_until=cfg.plan_tol is not None,
         alpha_fn=alpha_fn,
         epsilon_fn=epsilon_fn,
     )
@@ -225,5 +272,6 @@ def split_config(cfg: AgentConfig) -> tuple[Static, Hyper]:
         dq_tol=cfg.dq_tol,
         q_init=cfg.q_init,
         ps_threshold=cfg.ps_threshold,
+        plan_tol=0.0 if cfg.plan_tol is None else cfg.plan_tol,
     )
     return static, hyper

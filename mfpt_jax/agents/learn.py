@@ -27,6 +27,7 @@ from __future__ import annotations
 import functools
 import math
 import time
+import warnings
 from typing import NamedTuple
 
 import jax
@@ -38,6 +39,7 @@ from jax.sharding import PartitionSpec as P
 
 from mfpt_jax import _checks, chain
 from mfpt_jax.agents import _random, planners
+from mfpt_jax.agents import policy as policy_lib
 from mfpt_jax.agents.config import AgentConfig, Hyper, Static, split_config
 from mfpt_jax.agents.model import LearnedModel, canonical_slots
 from mfpt_jax.agents.planners import Layout
@@ -54,6 +56,36 @@ BLOCK = 4096  # iterations whose random words are drawn together (at most)
 # Fields of the agent's int32 counter vector.
 _S, _T, _IT, _EP, _BK, _PL, _PD, _NS = range(8)
 _NCTR = 8
+
+
+class UnreachableTargetWarning(UserWarning):
+    """The target cannot be reached from the start, or from any evaluated state:
+    every policy is then trivially optimal there, and `converged` says nothing
+    about learning."""
+
+
+def _warn_unreachable(mdp, target, start, start_given, st: Static) -> None:
+    if not _checks.is_concrete(mdp.next_state, mdp.prob, mdp.terminal, target):
+        return
+    S, A, K = mdp.next_state.shape
+    reach = np.asarray(
+        chain.reaches(
+            mdp.next_state.reshape(S, A * K), mdp.prob.reshape(S, A * K), target
+        )
+    )
+    target = np.asarray(target)
+    if start_given and not reach[start]:
+        where = f"from the start state {start}"
+    elif not np.any(reach & ~target & ~np.asarray(mdp.terminal)):
+        where = "from any non-terminal state"
+    else:
+        return
+    warnings.warn(
+        f"the target cannot be reached {where}: every policy is trivially optimal "
+        "there, so `converged` will say nothing about learning",
+        UnreachableTargetWarning,
+        stacklevel=4,
+    )
 
 
 class TrainResult(NamedTuple):
@@ -88,6 +120,7 @@ class _Env(NamedTuple):
     start: jax.Array  # int32 [] fixed start state
     eval_mask: jax.Array  # bool [S] states where optimality is checked
     v_star: jax.Array  # float [S] optimal values
+    value_scale: jax.Array  # float [] max |V*| over the evaluated states
     pred: planners.Predecessors | None
 
 
@@ -143,11 +176,7 @@ def _step(st: Static, hp: Hyper, env: _Env, ag: _Agent, w) -> _Agent:
     draw_state = env.starts[_random.below(w[1], env.n_starts)]
     s = draw_state if st.sampling == "uniform" else c[_S]
     blk = _row(tab, s)  # [A, C]
-    # epsilon-greedy from one word: u < eps explores, and u / eps is then uniform.
-    u = _random.unit(w[0])
-    explore = u < eps
-    rand_a = jnp.clip(jnp.floor(u / jnp.maximum(eps, 1e-30) * A), 0, A - 1)
-    a = jnp.where(explore, rand_a, jnp.argmax(blk[:, 0])).astype(jnp.int32)
+    a = policy_lib.epsilon_greedy(blk[:, 0], eps, _random.unit(w[0]))
     pw = _row(_row(env.world, s), a)  # [K, 4]: successor, reward, cdf, canon. slot
     if K == 1:
         k = 0
@@ -239,13 +268,17 @@ def _step(st: Static, hp: Hyper, env: _Env, ag: _Agent, w) -> _Agent:
     return _Agent(tab, ctr, seen, ag.order, sv)
 
 
-def _plan(st: Static, env: _Env, ag: _Agent) -> _Agent:
+def _plan(st: Static, hp: Hyper, env: _Env, kp, ag: _Agent) -> _Agent:
     """MFPT-VI on the learned model (paper Alg. 1, l. 8-15)."""
     S, _, K = env.mdp.next_state.shape
     method = st.mfpt_method
     if method == "auto":
         method = "dense" if S <= chain.DENSE_MAX_STATES else "iterative"
     c = ag.ctr
+
+    def words_of(rnd):
+        return _random.plan_words(kp, c[_PL], rnd, S)
+
     tab, order, n = planners.mfpt_plan(
         ag.tab,
         _layout(st, K),
@@ -253,8 +286,11 @@ def _plan(st: Static, env: _Env, ag: _Agent) -> _Agent:
         c[_PL] % st.mfpt_every == 0,
         env.mdp,
         env.target,
+        words_of,
         method=method,
         sweeps=st.sweeps_per_plan,
+        sweep_order=st.plan_order,
+        plan_tol=hp.plan_tol if st.plan_until else None,
     )
     ctr = c.at[_BK].add(n).at[_PL].add(1).at[_PD].set(0)
     return ag._replace(tab=tab, ctr=ctr, order=order)
@@ -288,7 +324,10 @@ def _run_until(st: Static, hp: Hyper, env: _Env, kp, ag: _Agent, end, L: int):
         def mid_body(ag):
             ag = lax.while_loop(inner_cond, inner_body, ag)
             return lax.cond(
-                ag.ctr[_PD] != 0, functools.partial(_plan, st, env), lambda ag: ag, ag
+                ag.ctr[_PD] != 0,
+                functools.partial(_plan, st, hp, env, kp),
+                lambda ag: ag,
+                ag,
             )
 
         return lax.while_loop(mid_cond, mid_body, ag)
@@ -349,8 +388,16 @@ def _make_env(mdp, target, start, v_star, pred, *, st) -> _Env:
         start=jnp.asarray(start, jnp.int32),
         eval_mask=eval_mask,
         v_star=v_star,
+        value_scale=value_scale(v_star, eval_mask),
         pred=pred,
     )
+
+
+def value_scale(v_star, mask):
+    """float []: max |V*(s)| over the finite entries of the states in `mask`, the
+    scale the optimality tolerance is relative to (0 when there are none)."""
+    ok = mask & jnp.isfinite(v_star)
+    return jnp.max(jnp.where(ok, jnp.abs(v_star), 0.0))
 
 
 def _evaluate(st: Static, env: _Env, q, last_policy, last_v):
@@ -361,7 +408,7 @@ def _evaluate(st: Static, env: _Env, q, last_policy, last_v):
     method = st.eval_method
     if method == "auto":
         method = "dense" if S <= chain.EVAL_DENSE_MAX_STATES else "iterative"
-    policy = jnp.argmax(q, -1).astype(jnp.int32)
+    policy = policy_lib.greedy_policy(q)  # evaluated: deterministic argmax
     changed = jnp.any(policy != last_policy)
 
     def solve():
@@ -411,7 +458,7 @@ def _train_impl(
     )
     carry = (
         ag,
-        gap0 <= hp.tol,
+        gap0 <= hp.tol * env.value_scale,
         jnp.ones((), jnp.int32),
         pol0,
         v0,
@@ -441,8 +488,8 @@ def _train_impl(
             cg.at[at].set(gap),
             cd.at[at].set(dq),
         )
-        paper = jnp.where((paper < 0) & (dq < hp.dq_tol), it, paper)
-        return (ag, gap <= hp.tol, e + 1, pol, v, q, curves, paper)
+        paper = jnp.where((paper < 0) & (dq < hp.dq_tol * env.value_scale), it, paper)
+        return (ag, gap <= hp.tol * env.value_scale, e + 1, pol, v, q, curves, paper)
 
     ag, done, _, _, _, _, curves, paper = lax.while_loop(cond, body, carry)
     return _result(st, ag, done, ag.ctr[_IT], n_curve, curves, paper)
@@ -520,6 +567,7 @@ def _prepare(mdp, cfg, start, target, max_iterations, eval_every, v_star):
         raise ValueError(f"max_iterations must be an int >= 0, got {max_iterations}")
     if eval_every is not None:
         eval_every = _checks.positive_int(eval_every, "eval_every")
+    start_given = start is not None
     if start is None:
         if st.sampling == "episodic" and st.start_mode == "start":
             raise ValueError('start_mode="start" needs a start state: pass start=')
@@ -531,6 +579,7 @@ def _prepare(mdp, cfg, start, target, max_iterations, eval_every, v_star):
     target = mdp.terminal if target is None else _checks.target_mask(target, S)
     if not bool(np.any(~np.asarray(mdp.terminal))):
         raise ValueError("mdp must have at least one non-terminal state")
+    _warn_unreachable(mdp, target, int(start), start_given, st)
     if v_star is None:
         v_star = optimal_values(mdp)
     v_star = jnp.asarray(v_star, mdp.dtype)
@@ -808,6 +857,7 @@ def time_train(
 
 __all__ = [
     "TrainResult",
+    "UnreachableTargetWarning",
     "optimal_values",
     "time_train",
     "train",

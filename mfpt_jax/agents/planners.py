@@ -25,6 +25,7 @@ import numpy as np
 from jax import lax
 
 from mfpt_jax.agents import _random
+from mfpt_jax.agents.policy import nth_true, random_argmax
 from mfpt_jax.agents.model import LearnedModel, learned_mdp
 from mfpt_jax.mdp import TabularMDP
 from mfpt_jax.solvers.mfpt import _default_tol, _mfpt, mfpt_order
@@ -88,15 +89,6 @@ def note_state(seen, n_seen, s, new_state):
     return seen.at[at].set(jnp.where(new_state, s, seen[at]))
 
 
-def nth_true(mask, j):
-    """Index of the j-th True entry of a small bool vector (no cumsum: a rank
-    matrix keeps it inside one fusion)."""
-    n = mask.shape[0]
-    below = jnp.arange(n)[None, :] < jnp.arange(n)[:, None]
-    rank = jnp.sum(jnp.where(below, mask[None, :], False), -1)
-    return jnp.argmax(mask & (rank == j)).astype(jnp.int32)
-
-
 def sample_slot(counts_sa, w):
     """Slot of one simulated outcome, with probability counts / sum (float
     counts of integral value)."""
@@ -152,24 +144,52 @@ def dyna_replay(tab, lay: Layout, seen, n_seen, next_state, terminal, gamma, alp
 # MFPT-VI on the learned model (paper Alg. 1, l. 8-15)
 
 
-def model_greedy(q, was_tried):
-    """Greedy action among the tried ones (action 0 where none is tried)."""
-    return jnp.argmax(jnp.where(was_tried, q, -jnp.inf), -1).astype(jnp.int32)
+PLAN_ORDERS = ("mfpt", "index", "random", "reverse")
+
+
+def model_greedy(q, was_tried, u=None):
+    """Greedy action among the tried ones (action 0 where none is tried).
+
+    Args:
+      q: float [S, A]; was_tried: bool [S, A].
+      u: optional float [S] uniforms in [0, 1): ties are then broken uniformly at
+        random (the learner's convention); without it, by lowest index.
+    """
+    if u is None:
+        return jnp.argmax(jnp.where(was_tried, q, -jnp.inf), -1).astype(jnp.int32)
+    return random_argmax(q, u, was_tried)
 
 
 def mfpt_of_model(
-    q, model: LearnedModel, support: TabularMDP, target, *, method, max_iters=1_000
+    q,
+    model: LearnedModel,
+    support: TabularMDP,
+    target,
+    *,
+    method,
+    max_iters=1_000,
+    u=None,
 ):
     """MFPT [S] of the learned model's chain under the greedy policy of Q over the
-    tried actions. Untried pairs stay in place, so a state with no tried way
-    towards the target gets inf (never NaN). The plan only needs the ranking, so
-    the iterative solve is capped at `max_iters` sweeps as in `mfpt_vi` (an early
-    greedy policy can have huge finite passage times that no stationary iteration
-    resolves; the inf pattern is exact regardless)."""
+    tried actions (ties at random when `u [S]` is given). Untried pairs stay in
+    place, so a state with no tried way towards the target gets inf (never NaN).
+    The plan only needs the ranking, so the iterative solve is capped at
+    `max_iters` sweeps as in `mfpt_vi` (an early greedy policy can have huge
+    finite passage times that no stationary iteration resolves; the inf pattern
+    is exact regardless)."""
     lm = learned_mdp(model, support)
-    policy = model_greedy(q, model.counts.sum(-1) > 0)
+    policy = model_greedy(q, model.counts.sum(-1) > 0, u)
     tol = _default_tol(support.dtype)
     return _mfpt(lm, policy, target, tol, method=method, max_iters=max_iters)
+
+
+def _sweep_arrays(q, model: LearnedModel, support: TabularMDP):
+    n = model.counts.astype(q.dtype)
+    total = n.sum(-1, keepdims=True)
+    prob = n / jnp.maximum(total, 1)
+    reward = model.reward_sum.astype(q.dtype) / jnp.maximum(n, 1)
+    upd = (total[..., 0] > 0) & ~support.terminal[:, None]
+    return prob, reward, upd
 
 
 def gs_sweeps(q, model: LearnedModel, support: TabularMDP, order, sweeps: int):
@@ -184,36 +204,76 @@ def gs_sweeps(q, model: LearnedModel, support: TabularMDP, order, sweeps: int):
                 V[s] = max_a Q[s, a]
 
     Returns:
-      (q [S, A], backups: tried non-terminal pairs x sweeps).
+      (q [S, A], backups: tried non-terminal pairs x sweeps, delta: the sup-norm
+      change of V in the last sweep).
     """
-    n = model.counts.astype(q.dtype)
-    total = n.sum(-1, keepdims=True)
-    prob = n / jnp.maximum(total, 1)
-    reward = model.reward_sum.astype(q.dtype) / jnp.maximum(n, 1)
+    prob, reward, upd = _sweep_arrays(q, model, support)
     terminal, ns, gamma = support.terminal, support.next_state, support.gamma
-    upd = (total[..., 0] > 0) & ~terminal[:, None]
     v = jnp.where(terminal, 0.0, q.max(-1))
 
     def one(carry, s):
-        q, v = carry
+        q, v, d = carry
         qs = jnp.sum(prob[s] * (reward[s] + gamma * v[ns[s]]), -1)
         new = jnp.where(upd[s], qs, q[s])
         q = q.at[s].set(new)
-        v = v.at[s].set(jnp.where(terminal[s], 0.0, new.max()))
-        return (q, v), None
+        vs = jnp.where(terminal[s], 0.0, new.max())
+        d = jnp.maximum(d, jnp.abs(vs - v[s]))
+        v = v.at[s].set(vs)
+        return (q, v, d), None
 
     def sweep(carry, _):
-        return lax.scan(one, carry, order)[0], None
+        q, v, _ = carry
+        return lax.scan(one, (q, v, jnp.zeros((), q.dtype)), order)[0], None
 
-    (q, v), _ = lax.scan(sweep, (q, v), None, length=sweeps)
-    return q, (jnp.sum(upd) * sweeps).astype(jnp.int32)
+    (q, v, d), _ = lax.scan(sweep, (q, v, jnp.zeros((), q.dtype)), None, length=sweeps)
+    return q, (jnp.sum(upd) * sweeps).astype(jnp.int32), d
+
+
+def plan_order(q, model, support, target, words, *, order: str, method):
+    """The sweep order of one plan (int32 [S]).
+
+    Args:
+      words: uint32 [S, 2] random words of this plan (ties of the greedy policy,
+        the "random" permutation).
+      order: "mfpt" (increasing MFPT of the greedy policy, inf last: the paper),
+        "reverse" (decreasing MFPT, inf first), "index" (state index), "random"
+        (a fresh uniformly random permutation).
+    """
+    S = q.shape[0]
+    if order == "index":
+        return jnp.arange(S, dtype=jnp.int32)
+    if order == "random":
+        return jnp.argsort(words[:, 1], stable=True).astype(jnp.int32)
+    u = _random.unit(words[:, 0])
+    mu = mfpt_of_model(q, model, support, target, method=method, u=u)
+    ranked = mfpt_order(mu)
+    return ranked[::-1] if order == "reverse" else ranked
 
 
 def mfpt_plan(
-    tab, lay: Layout, order, fresh, support: TabularMDP, target, *, method, sweeps
+    tab,
+    lay: Layout,
+    order,
+    fresh,
+    support: TabularMDP,
+    target,
+    words_of,
+    *,
+    method,
+    sweeps,
+    sweep_order="mfpt",
+    plan_tol=None,
 ):
-    """One MFPT-VI plan: a fresh MFPT order of the learned model's greedy policy
-    when `fresh`, then `sweeps` Gauss-Seidel sweeps of Q in that order.
+    """One MFPT-VI plan on the learned model.
+
+    Authors'-code protocol (`plan_tol` None): a fresh sweep order when `fresh`,
+    then `sweeps` Gauss-Seidel sweeps of Q in that order. The paper's literal
+    Algorithm 1 (`plan_tol` a float): repeat {order of the current greedy policy;
+    one sweep} until the sup-norm change of V is <= plan_tol, at most `sweeps`
+    times.
+
+    Args:
+      words_of: function of an int32 round index -> uint32 [S, 2] random words.
 
     Returns:
       (tab, order, backups).
@@ -221,11 +281,28 @@ def mfpt_plan(
     q = tab[..., 0]
     model = model_of(tab, lay)
 
-    def new_order():
-        return mfpt_order(mfpt_of_model(q, model, support, target, method=method))
+    def order_at(q, i):
+        return plan_order(
+            q, model, support, target, words_of(i), order=sweep_order, method=method
+        )
 
-    order = lax.cond(fresh, new_order, lambda: order)
-    q, n = gs_sweeps(q, model, support, order, sweeps)
+    if plan_tol is None:
+        order = lax.cond(fresh, lambda: order_at(q, 0), lambda: order)
+        q, n, _ = gs_sweeps(q, model, support, order, sweeps)
+        return tab.at[..., 0].set(q), order, n
+
+    def cond(c):
+        _, _, i, d, _ = c
+        return (i < sweeps) & (d > plan_tol)
+
+    def body(c):
+        q, _, i, _, n = c
+        order = order_at(q, i)
+        q, m, d = gs_sweeps(q, model, support, order, 1)
+        return q, order, i + 1, d, n + m
+
+    init = (q, order, jnp.zeros((), jnp.int32), jnp.asarray(jnp.inf, q.dtype))
+    q, order, _, _, n = lax.while_loop(cond, body, init + (jnp.zeros((), jnp.int32),))
     return tab.at[..., 0].set(q), order, n
 
 
