@@ -25,8 +25,8 @@ import numpy as np
 from jax import lax
 
 from mfpt_jax.agents import _random
-from mfpt_jax.agents.policy import nth_true, random_argmax
 from mfpt_jax.agents.model import LearnedModel, learned_mdp
+from mfpt_jax.agents.policy import nth_true, random_argmax
 from mfpt_jax.mdp import TabularMDP
 from mfpt_jax.solvers.mfpt import _default_tol, _mfpt, mfpt_order
 
