@@ -9,7 +9,7 @@ Slip makes near-ties: in the 3D world below, Q* separates actions by 1e-4 .. 0.0
 below what sampled learning resolves in a test budget (the model's counts after
 60k iterations still carry ~0.1 of noise). "Optimal" there is checked within
 SLIP_TOL of V*; without slip the smallest action gap is > 1, and the default
-tol (1e-2) means exactly optimal.
+tol (1e-4 of the value scale 100, i.e. 1e-2) means exactly optimal.
 """
 
 from __future__ import annotations
@@ -36,7 +36,8 @@ S..#.
 """
 BUDGET = 60_000  # iterations; every run below converges well within it
 EVERY = 250
-SLIP_TOL = 0.25
+SLIP_TOL = 0.25  # absolute
+SCALE = 100.0  # max |V*| of these worlds (the goal reward): tol is relative to it
 
 
 @functools.cache
@@ -62,7 +63,8 @@ def keys(n=2, seed=0):
 
 
 def tol_of(name):
-    return SLIP_TOL if "slip" in name else mj.AgentConfig().tol
+    """Absolute optimality tolerance of a world."""
+    return SLIP_TOL if "slip" in name else mj.AgentConfig().tol * SCALE
 
 
 def config(alg, name):
@@ -72,7 +74,7 @@ def config(alg, name):
         sampling=sampling,
         plan_every=5,
         planning_steps=3,
-        tol=tol_of(name),
+        tol=tol_of(name) / SCALE,
     )
 
 
