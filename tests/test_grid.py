@@ -3,7 +3,7 @@
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import MOVES_2D, can_reach, grid_dense, grid_states
+from conftest import MOVES_2D, can_reach, grid_dense, grid_move, grid_states
 
 import mfpt_jax as mj
 
@@ -220,3 +220,157 @@ def test_from_array_takes_cells_for_start_and_goal():
     assert env.cell_of(env.successors()[env.start, MOVES_2D.index((-1, 0))]) == (0, 0)
     free[0, 0] = False
     assert env.free[0, 0]
+
+
+# -- move sets: 4-connectivity, no stay, corner cutting --------------------------------
+
+KING = dict(
+    zip(("N", "NE", "E", "SE", "S", "SW", "W", "NW", "stay"), MOVES_2D, strict=True)
+)
+
+
+def moved(free, cell, move, corner_cutting=True):
+    """Where one move leads, from the definition (diagonals past a blocked
+    orthogonal neighbour stay put without corner cutting)."""
+    nxt = grid_move(free, cell, move)
+    (r, c), (dr, dc) = cell, move
+    if not corner_cutting and dr and dc and nxt != cell:
+        if not (free[r + dr, c] and free[r, c + dc]):
+            return cell
+    return nxt
+
+
+def dense_model(free, goal_cell, names, slip=0.0, **kw):
+    """Dense P, R [S, A, S] built cell by cell for the moves `names`; rewards per
+    executed action (`step`: dict name -> reward), `pay` adds it on entering the
+    goal."""
+    step, goal_r = kw.get("step", {}), kw.get("goal_reward", 100.0)
+    cells, index = grid_states(free)
+    S, A = len(cells), len(names)
+    goal = index[tuple(goal_cell)]
+    P, PR = np.zeros((S, A, S)), np.zeros((S, A, S))
+    for s, cell in enumerate(cells):
+        for a in range(A):
+            for b, name in enumerate(names):
+                p = (1 - slip) * (a == b) + slip / A
+                t = index[moved(free, cell, KING[name], kw.get("corner_cutting", True))]
+                r = step.get(name, -1.0)
+                if t == goal:
+                    r = goal_r + r if kw.get("pay", False) else goal_r
+                P[s, a, t] += p
+                PR[s, a, t] += p * r
+    return P, np.where(P > 0, PR / np.where(P > 0, P, 1), 0)
+
+
+@pytest.mark.parametrize(
+    "connectivity,stay,names",
+    [
+        (4, True, ("N", "E", "S", "W", "stay")),
+        (4, False, ("N", "E", "S", "W")),
+        (8, False, ("N", "NE", "E", "SE", "S", "SW", "W", "NW")),
+    ],
+)
+def test_connectivity_and_stay_choose_the_actions_and_their_compass_moves(
+    connectivity, stay, names
+):
+    env = mj.GridWorld.from_ascii("...\n.S.\n..G", connectivity=connectivity, stay=stay)
+    assert env.action_names == names and env.num_actions == len(names)
+    assert env.moves.shape == (len(names), 2)
+    succ = env.successors()
+    for a, name in enumerate(names):
+        dr, dc = KING[name]
+        assert env.cell_of(succ[env.start, a]) == (1 + dr, 1 + dc), name
+    assert env.connectivity == connectivity and env.stay is stay
+
+
+@pytest.mark.parametrize("slip", [0.0, 0.3])
+@pytest.mark.parametrize("stay", [True, False])
+def test_four_connected_model_matches_a_model_built_cell_by_cell(slip, stay):
+    env = mj.GridWorld.from_ascii(
+        MAP_2D, connectivity=4, stay=stay, slip=slip, goal_reward=7.0
+    )
+    P, R = (np.asarray(x) for x in env.to_mdp(gamma=0.9).to_dense())
+    names = ("N", "E", "S", "W") + (("stay",) if stay else ())
+    Po, Ro = dense_model(env.free, env.cell_of(env.goal), names, slip, goal_reward=7.0)
+    np.testing.assert_allclose(P, Po, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(R, Ro, rtol=0, atol=1e-15)
+
+
+def test_four_connected_grids_cannot_pass_between_diagonal_neighbours():
+    # the only way on is the diagonal (0, 0) -> (1, 1)
+    text = "S#\n#G"
+    assert mj.GridWorld.from_ascii(text).connected()
+    assert not mj.GridWorld.from_ascii(text, connectivity=4).connected()
+    assert not mj.GridWorld.from_ascii(text, corner_cutting=False).connected()
+
+
+def test_corner_cutting_false_blocks_a_diagonal_past_any_blocked_neighbour():
+    env = mj.GridWorld.from_ascii("S#.\n...\n..G", corner_cutting=False)
+    cut = mj.GridWorld.from_ascii("S#.\n...\n..G")
+    names = env.action_names
+    s = env.state_of((1, 1))
+    succ, succ_cut = env.successors(), cut.successors()
+    # NE (0, 2) and NW (0, 0) pass the obstacle (0, 1); SE and SW pass free cells
+    for name, want in (("NE", (0, 2)), ("NW", (0, 0))):
+        assert env.cell_of(succ[s, names.index(name)]) == (1, 1)
+        assert cut.cell_of(succ_cut[s, names.index(name)]) == want
+    for name, want in (("SE", (2, 2)), ("SW", (2, 0))):
+        assert env.cell_of(succ[s, names.index(name)]) == want
+    for seed in range(3):
+        free = np.random.default_rng(seed).random((6, 7)) < 0.7
+        free[0, 0] = free[-1, -1] = True
+        w = mj.GridWorld.from_array(free, (0, 0), (5, 6), corner_cutting=False)
+        P, _ = dense_model(w.free, (5, 6), w.action_names, corner_cutting=False)
+        np.testing.assert_array_equal(np.asarray(w.to_mdp().to_dense()[0]), P)
+
+
+def test_random_four_connected_maps_connect_start_and_goal_with_four_moves():
+    for seed in range(5):
+        env = mj.GridWorld.random((10, 10), 0.3, seed, connectivity=4, stay=False)
+        assert env.num_actions == 4
+        P, _ = dense_model(env.free, env.cell_of(env.goal), ("N", "E", "S", "W"))
+        assert can_reach(P.max(1), np.arange(env.num_states) == env.goal)[env.start]
+
+
+def test_to_ascii_round_trips_a_four_connected_map():
+    env = mj.GridWorld.from_ascii(MAP_2D, connectivity=4, stay=False)
+    assert env.to_ascii() == MAP_2D.strip("\n")
+
+
+def test_policy_arrows_draw_four_connected_moves_and_skip_stay():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from mfpt_jax import plotting
+
+    env = mj.GridWorld.from_ascii(MAP_2D, connectivity=4)
+    policy = np.array([env.action_names.index("E")] * env.num_states)
+    policy[0] = env.action_names.index("stay")
+    fig = plotting.policy_arrows(env, policy)
+    arrows = [c for c in fig.axes[0].collections if hasattr(c, "U")]
+    assert len(arrows) == 1
+    assert len(arrows[0].U) == env.num_states - 2  # no arrow at stay or the goal
+    np.testing.assert_allclose(arrows[0].U, 1.0)
+    np.testing.assert_allclose(arrows[0].V, 0.0)
+
+
+@pytest.mark.parametrize(
+    "kwargs,err,match",
+    [
+        ({"connectivity": 6}, ValueError, r"connectivity must be one of \(4, 8\)"),
+        ({"connectivity": 4.0}, TypeError, "connectivity must be an int"),
+        ({"connectivity": True}, TypeError, "connectivity must be an int"),
+        ({"stay": 1}, TypeError, "stay must be a bool"),
+        ({"corner_cutting": None}, TypeError, "corner_cutting must be a bool"),
+    ],
+)
+def test_bad_move_set_options_are_refused(kwargs, err, match):
+    with pytest.raises(err, match=match):
+        mj.GridWorld.from_ascii(MAP_2D, **kwargs)
+
+
+def test_three_d_grids_accept_only_six_connectivity():
+    assert mj.GridWorld.from_ascii(MAP_3D, connectivity=6).num_actions == 7
+    assert mj.GridWorld.from_ascii(MAP_3D, stay=False).num_actions == 6
+    with pytest.raises(ValueError, match=r"connectivity must be one of \(6,\)"):
+        mj.GridWorld.from_ascii(MAP_3D, connectivity=4)

@@ -1,57 +1,37 @@
 """2D and 3D grid worlds with obstacles, a start, a goal and optional slip.
 
-2D maps have shape (rows, cols), row 0 at the top (north); 9 actions:
-N, NE, E, SE, S, SW, W, NW, stay. 3D maps have shape (layers, rows, cols), layer 0
-at the bottom; 7 actions: N, E, S, W, up, down, stay.
+2D maps have shape (rows, cols), row 0 at the top (north). Actions: with
+`connectivity=8` (the default) the 9 king moves N, NE, E, SE, S, SW, W, NW, stay;
+with `connectivity=4` the 5 moves N, E, S, W, stay. `stay=False` drops the stay
+action (8 or 4 actions). 3D maps have shape (layers, rows, cols), layer 0 at the
+bottom; 7 actions: N, E, S, W, up, down, stay (6 without stay).
 
 States are the free cells, numbered row-major (layer-major in 3D). A move into an
-obstacle or off the grid leaves the agent where it is. With probability 1 - slip the
-chosen action is executed; with probability slip an action drawn uniformly from all
-actions is executed instead. Entering the goal pays `goal_reward`, every other
-transition `step_reward`; the goal is terminal.
+obstacle or off the grid leaves the agent where it is; with `corner_cutting=False`
+so does a diagonal move unless both orthogonal neighbours it passes are free. With
+probability 1 - slip the chosen action is executed; with probability slip an action
+drawn uniformly from all actions is executed instead.
+
+Rewards. `step_reward` is one number, or one number per action (in
+`action_names` order), paid for the action actually executed. Entering the goal
+pays `goal_reward` instead, or `goal_reward` plus the move's step reward with
+`pay_step_into_goal=True` (path-cost worlds: goal_reward = 0 and every move,
+including the one into the goal, costs its step reward). The goal is terminal.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import numbers
 
 import jax.numpy as jnp
 import numpy as np
 
-from mfpt_jax import _checks, precision
+from mfpt_jax import _checks
+from mfpt_jax.envs import _gridtools as _tools
+from mfpt_jax.envs._gridtools import ACTIONS_2D, ACTIONS_3D, MOVES_2D, MOVES_3D
 from mfpt_jax.mdp import TabularMDP
 
-ACTIONS_2D = ("N", "NE", "E", "SE", "S", "SW", "W", "NW", "stay")
-MOVES_2D = np.array(
-    [(-1, 0), (-1, 1), (0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1), (0, 0)]
-)
-ACTIONS_3D = ("N", "E", "S", "W", "up", "down", "stay")
-MOVES_3D = np.array(  # (layer, row, col)
-    [(0, -1, 0), (0, 0, 1), (0, 1, 0), (0, 0, -1), (1, 0, 0), (-1, 0, 0), (0, 0, 0)]
-)
-_CHARS = set("#.SG")
-
-
-def _cell(cell, name, shape):
-    """A cell given as a sequence of ints -> tuple; TypeError/ValueError naming it."""
-    try:
-        coords = tuple(np.atleast_1d(np.asarray(cell)).tolist())
-    except (ValueError, TypeError):
-        coords = None
-    if (
-        coords is None
-        or np.ndim(cell) > 1
-        or not all(isinstance(c, int) and not isinstance(c, bool) for c in coords)
-    ):
-        raise TypeError(f"{name} must be a cell: a sequence of ints, got {cell!r:.60}")
-    if len(coords) != len(shape) or any(
-        not 0 <= c < n for c, n in zip(coords, shape, strict=True)
-    ):
-        raise ValueError(
-            f"{name} must be a cell inside the grid of shape {shape}, got {coords}"
-        )
-    return coords
+__all__ = ["ACTIONS_2D", "ACTIONS_3D", "MOVES_2D", "MOVES_3D", "GridWorld"]
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -65,7 +45,14 @@ class GridWorld:
       goal: state index of the goal cell.
       slip: probability that a uniformly random action replaces the chosen one.
       goal_reward: reward for entering the goal.
-      step_reward: reward of every other transition.
+      step_reward: reward of every other transition: a float, or a tuple of one
+        float per action (the executed action's is paid).
+      connectivity: 2D: 8 (king moves) or 4; 3D: 6. None means the default.
+      stay: whether there is a stay action (the last one).
+      corner_cutting: whether a diagonal move may pass a blocked orthogonal
+        neighbour.
+      pay_step_into_goal: whether entering the goal pays the move's step reward
+        on top of `goal_reward`.
     """
 
     free: np.ndarray
@@ -73,15 +60,42 @@ class GridWorld:
     goal: int
     slip: float = 0.0
     goal_reward: float = 100.0
-    step_reward: float = -1.0
+    step_reward: float | tuple[float, ...] = -1.0
+    connectivity: int | None = None
+    stay: bool = True
+    corner_cutting: bool = True
+    pay_step_into_goal: bool = False
 
     # -- construction ---------------------------------------------------------------
 
     @classmethod
     def from_array(
-        cls, free, start, goal, *, slip=0.0, goal_reward=100.0, step_reward=-1.0
+        cls,
+        free,
+        start,
+        goal,
+        *,
+        slip=0.0,
+        goal_reward=100.0,
+        step_reward=-1.0,
+        connectivity=None,
+        stay=True,
+        corner_cutting=True,
+        pay_step_into_goal=False,
     ) -> GridWorld:
-        """From a bool array of free cells and start/goal *cells* (coordinates)."""
+        """From a bool array of free cells and start/goal *cells* (coordinates).
+
+        Args:
+          free: bool (rows, cols) or (layers, rows, cols).
+          start, goal: cells (sequences of ints), free and distinct.
+          slip: in [0, 1].
+          goal_reward: finite float.
+          step_reward: finite float, or a sequence of one per action.
+          connectivity: 2D: 8 (default) or 4; 3D: 6 (default).
+          stay: include the stay action.
+          corner_cutting: allow diagonal moves past a blocked orthogonal neighbour.
+          pay_step_into_goal: the move into the goal also pays its step reward.
+        """
         free = _checks.host_array(free, "free")
         if free.dtype != bool:
             raise TypeError(f"free must be a bool array, got dtype {free.dtype}")
@@ -93,25 +107,19 @@ class GridWorld:
         _checks.entries(free.shape, "free: the grid's cells")
         cells = {}
         for name, cell in (("start", start), ("goal", goal)):
-            cell = _cell(cell, name, free.shape)
+            cell = _tools.cell(cell, name, free.shape)
             if not free[cell]:
                 raise ValueError(f"{name} cell {cell} is an obstacle")
             cells[name] = cell
         if cells["start"] == cells["goal"]:
             raise ValueError(f"start and goal must differ, both are {cells['start']}")
-        for name, x in (
-            ("slip", slip),
-            ("goal_reward", goal_reward),
-            ("step_reward", step_reward),
-        ):
-            if np.ndim(x) or np.asarray(x).dtype.kind not in "iuf":
-                raise TypeError(f"{name} must be a real number, got {x!r}")
-        slip = float(slip)
-        if not 0.0 <= slip <= 1.0 or not np.isfinite(slip):
-            raise ValueError(f"slip must lie in [0, 1], got {slip}")
-        for name, r in (("goal_reward", goal_reward), ("step_reward", step_reward)):
-            if not np.isfinite(float(r)):
-                raise ValueError(f"{name} must be finite, got {r}")
+        conn = _tools.geometry(
+            free.ndim, connectivity, stay, corner_cutting, pay_step_into_goal
+        )
+        names = _tools.TABLES[(free.ndim, conn, bool(stay))][0]
+        slip, goal_reward, step_reward = _tools.rewards(
+            slip, goal_reward, step_reward, names
+        )
         index = np.cumsum(free.ravel()) - 1
         flat = lambda c: int(np.ravel_multi_index(c, free.shape))  # noqa: E731
         return cls(
@@ -119,74 +127,24 @@ class GridWorld:
             start=int(index[flat(cells["start"])]),
             goal=int(index[flat(cells["goal"])]),
             slip=slip,
-            goal_reward=float(goal_reward),
-            step_reward=float(step_reward),
+            goal_reward=goal_reward,
+            step_reward=step_reward,
+            connectivity=conn,
+            stay=bool(stay),
+            corner_cutting=bool(corner_cutting),
+            pay_step_into_goal=bool(pay_step_into_goal),
         )
 
     @classmethod
-    def from_ascii(
-        cls, text: str, *, slip=0.0, goal_reward=100.0, step_reward=-1.0
-    ) -> GridWorld:
+    def from_ascii(cls, text: str, **options) -> GridWorld:
         """Parses a map: `#` obstacle, `.` free, `S` start, `G` goal.
 
         A 3D map is a list of 2D layers, bottom first, separated by blank lines.
         Leading and trailing blank lines and surrounding spaces are ignored.
+        `options` are `from_array`'s keywords (slip, rewards, connectivity, ...).
         """
-        if not isinstance(text, str):
-            raise TypeError(f"text must be a str, got {type(text).__name__}")
-        lines = [ln.strip() for ln in text.strip("\n").splitlines()]
-        while lines and not lines[0]:
-            lines.pop(0)
-        while lines and not lines[-1]:
-            lines.pop()
-        if not lines:
-            raise ValueError("text must contain a map, got an empty string")
-        layers, cur = [], []
-        for ln in lines:
-            if ln:
-                cur.append(ln)
-            elif cur:
-                layers.append(cur)
-                cur = []
-        layers.append(cur)
-        width = len(layers[0][0])
-        for li, layer in enumerate(layers):
-            if len(layer) != len(layers[0]):
-                raise ValueError(
-                    f"text: every layer must have {len(layers[0])} rows, layer {li} "
-                    f"has {len(layer)}"
-                )
-            for ri, row in enumerate(layer):
-                if len(row) != width:
-                    raise ValueError(
-                        f"text: ragged rows: every row must have {width} characters, "
-                        f"row {ri} of layer {li} has {len(row)}"
-                    )
-                bad = set(row) - _CHARS
-                if bad:
-                    raise ValueError(
-                        f"text: unknown characters {sorted(bad)!r} in row {ri}; "
-                        f"allowed are '#', '.', 'S', 'G'"
-                    )
-        grid = np.array([[list(row) for row in layer] for layer in layers])
-        if len(layers) == 1:
-            grid = grid[0]
-        for ch, name in (("S", "start"), ("G", "goal")):
-            n = int((grid == ch).sum())
-            if n != 1:
-                raise ValueError(
-                    f"text must contain exactly one {name} '{ch}', found {n}"
-                )
-        start = np.argwhere(grid == "S")[0]
-        goal = np.argwhere(grid == "G")[0]
-        return cls.from_array(
-            grid != "#",
-            start,
-            goal,
-            slip=slip,
-            goal_reward=goal_reward,
-            step_reward=step_reward,
-        )
+        free, start, goal = _tools.parse_ascii(text)
+        return cls.from_array(free, start, goal, **options)
 
     @classmethod
     def random(
@@ -197,10 +155,8 @@ class GridWorld:
         *,
         start=None,
         goal=None,
-        slip=0.0,
-        goal_reward=100.0,
-        step_reward=-1.0,
         max_tries: int = 100,
+        **options,
     ) -> GridWorld:
         """A random map with i.i.d. obstacles and a guaranteed start-to-goal path.
 
@@ -211,59 +167,22 @@ class GridWorld:
           start, goal: cells (default: the first and the last cell of the grid);
             they are always kept free.
           max_tries: maps drawn before giving up with a ValueError.
+          **options: `from_array`'s keywords (slip, rewards, connectivity, ...);
+            the path exists under the chosen moves.
         """
-        if isinstance(shape, str | bytes) or not np.iterable(shape):
-            raise TypeError(f"shape must be 2 or 3 positive ints, got {shape!r}")
-        shape = tuple(shape)
-        if len(shape) not in (2, 3) or not all(
-            isinstance(n, int | np.integer) and not isinstance(n, bool) and n >= 1
-            for n in shape
-        ):
-            raise ValueError(f"shape must be 2 or 3 positive ints, got {shape!r}")
-        shape = tuple(int(n) for n in shape)
-        _checks.entries(shape, "shape: the grid's cells")
-        if np.prod(shape) < 2:
-            raise ValueError(f"shape must have at least 2 cells, got {shape}")
-        if isinstance(obstacle_density, bool) or not isinstance(
-            obstacle_density, numbers.Real
-        ):
-            raise TypeError(
-                f"obstacle_density must be a real number, got {obstacle_density!r}"
-            )
-        density = float(obstacle_density)
-        if not 0.0 <= density < 1.0:
-            raise ValueError(
-                f"obstacle_density must lie in [0, 1), got {obstacle_density}"
-            )
-        if seed is not None and not isinstance(
-            seed, np.random.Generator | np.random.SeedSequence
-        ):
-            if isinstance(seed, bool) or not isinstance(seed, numbers.Integral):
-                raise TypeError(f"seed must be an int >= 0 or None, got {seed!r}")
-            if seed < 0:
-                raise ValueError(f"seed must be an int >= 0 or None, got {seed}")
+        shape, density = _tools.random_args(shape, obstacle_density, seed)
         max_tries = _checks.positive_int(max_tries, "max_tries")
         last = tuple(n - 1 for n in shape)
-        start = (0,) * len(shape) if start is None else _cell(start, "start", shape)
-        goal = last if goal is None else _cell(goal, "goal", shape)
+        start = (
+            (0,) * len(shape) if start is None else _tools.cell(start, "start", shape)
+        )
+        goal = last if goal is None else _tools.cell(goal, "goal", shape)
         rng = np.random.default_rng(seed)
         for _ in range(max_tries):
             free = rng.random(shape) >= density
-            try:
-                free[start] = True
-                free[goal] = True
-            except (IndexError, TypeError) as e:
-                raise ValueError(
-                    f"start {start} and goal {goal} must be cells of shape {shape}"
-                ) from e
-            env = cls.from_array(
-                free,
-                start,
-                goal,
-                slip=slip,
-                goal_reward=goal_reward,
-                step_reward=step_reward,
-            )
+            free[start] = True
+            free[goal] = True
+            env = cls.from_array(free, start, goal, **options)
             if env.connected():
                 return env
         raise ValueError(
@@ -290,14 +209,32 @@ class GridWorld:
     def num_actions(self) -> int:
         return len(self.action_names)
 
+    def _table(self):
+        conn = self.connectivity or _tools.CONNECTIVITY[self.ndim][-1]
+        return _tools.TABLES[(self.ndim, conn, bool(self.stay))]
+
     @property
     def action_names(self) -> tuple[str, ...]:
-        return ACTIONS_2D if self.ndim == 2 else ACTIONS_3D
+        return self._table()[0]
 
     @property
     def moves(self) -> np.ndarray:
         """[A, ndim] cell offset of each action."""
-        return MOVES_2D if self.ndim == 2 else MOVES_3D
+        return self._table()[1]
+
+    @property
+    def step_rewards(self) -> np.ndarray:
+        """float64 [A]: the step reward of each action."""
+        return np.broadcast_to(
+            np.asarray(self.step_reward, np.float64), (self.num_actions,)
+        )
+
+    def reward_of(self, action: int, next_state: int) -> float:
+        """The reward of executing `action` and landing in `next_state`."""
+        step = float(self.step_rewards[action])
+        if next_state != self.goal:
+            return step
+        return self.goal_reward + step if self.pay_step_into_goal else self.goal_reward
 
     @property
     def cells(self) -> np.ndarray:
@@ -334,15 +271,7 @@ class GridWorld:
 
     def successors(self) -> np.ndarray:
         """int32 [S, A]: the state each action leads to when executed."""
-        cells = self.cells
-        target = cells[:, None, :] + self.moves[None, :, :]
-        inside = np.all((target >= 0) & (target < np.array(self.shape)), -1)
-        target = np.where(inside[..., None], target, cells[:, None, :])
-        flat = np.ravel_multi_index(tuple(np.moveaxis(target, -1, 0)), self.shape)
-        ok = self.free.ravel()[flat]
-        index = np.cumsum(self.free.ravel()) - 1
-        own = np.arange(self.num_states)[:, None]
-        return np.where(ok, index[flat], own).astype(np.int32)
+        return _tools.successors(self.free, self.moves, self.corner_cutting)
 
     def connected(self) -> bool:
         """Whether the goal can be reached from the start (deterministic moves)."""
@@ -369,20 +298,27 @@ class GridWorld:
         """
         gamma = _checks.discount(gamma)
         dtype = _checks.float_dtype(dtype, jnp.zeros(()))
-        _checks.reward_bound(
-            [self.goal_reward, self.step_reward], dtype, "goal_reward/step_reward"
-        )
-        self._check_precision(gamma, dtype)
+        steps = self.step_rewards
+        bound = [self.goal_reward, *steps]
+        if self.pay_step_into_goal:
+            bound += list(self.goal_reward + steps)
+        _checks.reward_bound(bound, dtype, "goal_reward/step_reward")
+        _tools.check_precision(self, gamma, dtype)
         succ = self.successors()
         S, A = succ.shape
         if self.slip == 0.0:
             next_state = succ[:, :, None]
             prob = np.ones((S, A, 1), dtype)
+            step = steps[None, :, None]  # the chosen action is executed
         else:
             next_state = np.broadcast_to(succ[:, None, :], (S, A, A))
             prob = np.full((S, A, A), self.slip / A, dtype)
             prob[:, np.arange(A), np.arange(A)] += 1.0 - self.slip
-        reward = np.where(next_state == self.goal, self.goal_reward, self.step_reward)
+            step = steps[None, None, :]  # slot k: action k is executed
+        if np.ndim(self.step_reward) == 0:
+            step = self.step_reward
+        into = self.goal_reward + step if self.pay_step_into_goal else self.goal_reward
+        reward = np.where(next_state == self.goal, into, step)
         terminal = np.zeros(S, bool)
         terminal[self.goal] = True
         return TabularMDP(
@@ -393,28 +329,9 @@ class GridWorld:
             gamma=jnp.asarray(gamma, dtype),
         )
 
-    def _check_precision(self, gamma, dtype):
-        """PrecisionWarning if the map is deeper than `dtype` resolves (see
-        mfpt_jax.precision); the search runs only if S - 1 exceeds the limit."""
-        if not _checks.is_concrete(gamma):
-            return
-        rule = dict(
-            gamma=gamma,
-            goal_reward=self.goal_reward,
-            step_reward=self.step_reward,
-            slip=self.slip,
-            ndim=self.ndim,
-        )
-        limit = precision.max_reliable_depth(dtype=dtype, **rule)
-        if self.num_states - 1 <= limit:
-            return
-        depth = precision.grid_goal_depth(
-            self.free, self.cell_of(self.goal), self.moves, stop_after=limit
-        )
-        precision.check_depth(depth, dtype, "GridWorld.to_mdp: ", stacklevel=3, **rule)
-
     def to_ascii(self) -> str:
-        """The map as text (layers bottom first, separated by blank lines)."""
+        """The map as text (layers bottom first, separated by blank lines); the
+        move set and rewards are not part of it."""
         chars = np.where(self.free, ".", "#").astype("<U1")
         chars[tuple(self.cells[self.start])] = "S"
         chars[tuple(self.cells[self.goal])] = "G"
