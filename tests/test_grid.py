@@ -374,3 +374,71 @@ def test_three_d_grids_accept_only_six_connectivity():
     assert mj.GridWorld.from_ascii(MAP_3D, stay=False).num_actions == 6
     with pytest.raises(ValueError, match=r"connectivity must be one of \(6,\)"):
         mj.GridWorld.from_ascii(MAP_3D, connectivity=4)
+
+
+# -- Sutton & Barto's Dyna maze ----------------------------------------------------
+
+# Example 8.1 / Fig. 8.2, written as the (row, col) lists of its description.
+DYNA_WALLS = [(1, 2), (2, 2), (3, 2), (4, 5), (0, 7), (1, 7), (2, 7)]
+
+
+def bfs_steps(free, start, goal, moves=((-1, 0), (0, 1), (1, 0), (0, -1))):
+    """Fewest moves from start to the goal cell(s) (a set), plain Python BFS."""
+    goal = {goal} if isinstance(goal[0], int) else set(goal)
+    dist, todo = {start: 0}, [start]
+    for cell in todo:
+        if cell in goal:
+            return dist[cell]
+        for move in moves:
+            nxt = grid_move(free, cell, move)
+            if nxt not in dist:
+                dist[nxt] = dist[cell] + 1
+                todo.append(nxt)
+    return None
+
+
+def test_dyna_maze_is_the_books_six_by_nine_maze_with_four_actions():
+    env = mj.GridWorld.dyna_maze()
+    free = np.ones((6, 9), bool)
+    free[tuple(np.array(DYNA_WALLS).T)] = False
+    np.testing.assert_array_equal(env.free, free)
+    assert env.cell_of(env.start) == (2, 0) and env.cell_of(env.goal) == (0, 8)
+    assert env.action_names == ("N", "E", "S", "W")
+    mdp = env.to_mdp(gamma=0.95)
+    into = np.asarray(mdp.next_state) == env.goal
+    np.testing.assert_array_equal(np.asarray(mdp.reward), np.where(into, 1.0, 0.0))
+    assert np.flatnonzero(np.asarray(mdp.terminal)).tolist() == [env.goal]
+
+
+def test_dyna_maze_shortest_path_is_fourteen_steps_and_vi_values_the_start():
+    env = mj.GridWorld.dyna_maze()
+    assert bfs_steps(env.free, (2, 0), (0, 8)) == 14
+    sol = mj.value_iteration(env.to_mdp(gamma=0.95), tol=1e-13)
+    np.testing.assert_allclose(float(sol.values[env.start]), 0.95**13, rtol=1e-12)
+
+
+@pytest.mark.parametrize("k", [2, 3, 4])
+def test_scaled_dyna_maze_turns_each_cell_into_a_block(k):
+    env = mj.GridWorld.dyna_maze(scale=k)
+    base = mj.GridWorld.dyna_maze().free
+    for r, c in np.ndindex(env.shape):
+        assert env.free[r, c] == base[r // k, c // k]
+    assert env.cell_of(env.start) == (2 * k, 0)
+    assert env.cell_of(env.goal) == (0, 8 * k)
+    steps = bfs_steps(env.free, (2 * k, 0), (0, 8 * k))
+    assert steps == 14 * k
+    block = [(r, c) for r in range(k) for c in range(8 * k, 9 * k)]
+    assert bfs_steps(env.free, (2 * k, 0), block) == 13 * k + 1  # extend_maze's
+    sol = mj.value_iteration(env.to_mdp(gamma=0.95), tol=1e-13)
+    np.testing.assert_allclose(float(sol.values[env.start]), 0.95 ** (steps - 1))
+
+
+def test_dyna_maze_takes_slip_and_reward_options():
+    env = mj.GridWorld.dyna_maze(slip=0.1, step_reward=-1.0)
+    assert env.slip == 0.1 and env.step_reward == -1.0 and env.goal_reward == 1.0
+    prob = np.asarray(env.to_mdp(gamma=0.95).prob)
+    np.testing.assert_allclose(prob[0, 0], [0.925, 0.025, 0.025, 0.025])
+    with pytest.raises(ValueError, match="scale"):
+        mj.GridWorld.dyna_maze(scale=0)
+    with pytest.raises(TypeError, match="scale"):
+        mj.GridWorld.dyna_maze(scale=1.5)

@@ -18,6 +18,16 @@ ACTIONS_3D = ("N", "E", "S", "W", "up", "down", "stay")
 MOVES_3D = np.array(  # (layer, row, col)
     [(0, -1, 0), (0, 0, 1), (0, 1, 0), (0, 0, -1), (1, 0, 0), (-1, 0, 0), (0, 0, 0)]
 )
+# Sutton & Barto (2018), Example 8.1 / Fig. 8.2: the Dyna maze.
+DYNA_MAZE = """
+.......#G
+..#....#.
+S.#....#.
+..#......
+.....#...
+.........
+"""
+
 CONNECTIVITY = {2: (4, 8), 3: (6,)}  # allowed values per grid dimension
 
 

@@ -36,7 +36,8 @@ __all__ = ["ACTIONS_2D", "ACTIONS_3D", "MOVES_2D", "MOVES_3D", "GridWorld"]
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class GridWorld:
-    """A grid world. Build it with `from_ascii`, `from_array` or `random`.
+    """A grid world. Build it with `from_ascii`, `from_array`, `random` or
+    `dyna_maze`.
 
     Attributes:
       free: bool (rows, cols) or (layers, rows, cols): True where there is no
@@ -189,6 +190,41 @@ class GridWorld:
             f"GridWorld.random: no map out of max_tries={max_tries} with "
             f"obstacle_density={density} connects start {start} and goal {goal}; "
             "lower obstacle_density or raise max_tries"
+        )
+
+    @classmethod
+    def dyna_maze(cls, scale: int = 1, slip=0.0, **options) -> GridWorld:
+        """Sutton & Barto's Dyna maze (Example 8.1, Fig. 8.2), optionally scaled.
+
+        6 x 9 cells, start at (row 2, col 0), goal at (0, 8), walls in column 2
+        rows 1-3, column 5 row 4 and column 7 rows 0-2; 4 actions N, E, S, W (no
+        stay); reward 0 on every transition and +1 on entering the goal, which is
+        terminal. With `to_mdp(gamma=0.95)` this is the book's task; the shortest
+        path takes 14 steps, so V*(start) = 0.95^13.
+
+        `scale=k` is the higher-resolution maze of Example 8.4: every cell becomes
+        a k x k block (as `extend_maze` in ShangtongZhang's reproduction of the
+        book's figures). The start and the goal are the top-left cells of their
+        blocks, so the shortest path takes 14 k steps. (`extend_maze` makes the
+        whole goal block terminal, which shortens its path to 13 k + 1 steps.)
+
+        Args:
+          scale: block side k >= 1.
+          slip: as in `from_array`.
+          **options: `from_array` keywords replacing the defaults above
+            (connectivity=4, stay=False, goal_reward=1.0, step_reward=0.0).
+        """
+        k = _checks.positive_int(scale, "scale")
+        free, start, goal = _tools.parse_ascii(_tools.DYNA_MAZE)
+        free = free.repeat(k, 0).repeat(k, 1)
+        opts = dict(connectivity=4, stay=False, goal_reward=1.0, step_reward=0.0)
+        opts.update(options)
+        return cls.from_array(
+            free,
+            tuple(int(c) * k for c in start),
+            tuple(int(c) * k for c in goal),
+            slip=slip,
+            **opts,
         )
 
     # -- geometry -------------------------------------------------------------------
