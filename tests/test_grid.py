@@ -1,5 +1,7 @@
 """GridWorld: parsing, numbering, moves, slip, rewards, random maps, cell helpers."""
 
+import dataclasses
+
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -442,3 +444,107 @@ def test_dyna_maze_takes_slip_and_reward_options():
         mj.GridWorld.dyna_maze(scale=0)
     with pytest.raises(TypeError, match="scale"):
         mj.GridWorld.dyna_maze(scale=1.5)
+
+
+# -- per-action step rewards ---------------------------------------------------------
+
+COSTS_4 = {"N": -1.0, "E": -2.0, "S": -3.0, "W": -4.0}
+
+
+@pytest.mark.parametrize("slip", [0.0, 0.2])
+@pytest.mark.parametrize("pay", [False, True])
+def test_per_action_step_rewards_pay_the_executed_actions_reward(slip, pay):
+    env = mj.GridWorld.from_ascii(
+        MAP_2D,
+        connectivity=4,
+        stay=False,
+        slip=slip,
+        goal_reward=5.0,
+        step_reward=list(COSTS_4.values()),
+        pay_step_into_goal=pay,
+    )
+    assert env.step_reward == (-1.0, -2.0, -3.0, -4.0)
+    mdp = env.to_mdp(gamma=0.9)
+    P, R = (np.asarray(x) for x in mdp.to_dense())
+    Po, Ro = dense_model(
+        env.free, (2, 3), tuple(COSTS_4), slip, step=COSTS_4, goal_reward=5.0, pay=pay
+    )
+    np.testing.assert_allclose(P, Po, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(R, Ro, rtol=0, atol=1e-15)
+    # the slots themselves: slot k (or the chosen action without slip) pays its own
+    costs = np.array(list(COSTS_4.values()))
+    per_slot = costs[None, None, :] if slip else costs[None, :, None]
+    into = np.asarray(mdp.next_state) == env.goal
+    goal = 5.0 + per_slot if pay else 5.0
+    want = np.where(into, goal, np.broadcast_to(per_slot, into.shape))
+    np.testing.assert_array_equal(np.asarray(mdp.reward), want)
+
+
+def test_octile_costs_at_gamma_one_value_each_state_at_minus_its_octile_distance():
+    r2 = np.sqrt(2.0)
+    costs = [-1.0, -r2, -1.0, -r2, -1.0, -r2, -1.0, -r2]
+    env = mj.GridWorld.from_array(
+        np.ones((5, 7), bool),
+        (0, 0),
+        (3, 5),
+        stay=False,
+        goal_reward=0.0,
+        step_reward=costs,
+        pay_step_into_goal=True,
+    )
+    sol = mj.value_iteration(env.to_mdp(gamma=1.0), tol=1e-12)
+    for s, (r, c) in enumerate(env.cells):
+        dr, dc = abs(r - 3), abs(c - 5)
+        octile = max(dr, dc) - min(dr, dc) + r2 * min(dr, dc)
+        np.testing.assert_allclose(float(sol.values[s]), -octile, atol=1e-12)
+
+
+def test_step_rewards_and_reward_of_follow_the_per_action_rule():
+    env = mj.GridWorld.from_ascii(
+        "S.G", connectivity=4, stay=False, step_reward=(-1, -2, -3, -4), goal_reward=9
+    )
+    np.testing.assert_array_equal(env.step_rewards, [-1.0, -2.0, -3.0, -4.0])
+    assert env.reward_of(1, env.goal) == 9.0 and env.reward_of(3, 0) == -4.0
+    paid = dataclasses.replace(env, pay_step_into_goal=True)
+    assert paid.reward_of(1, env.goal) == 7.0
+    scalar = mj.GridWorld.from_ascii("S.G")
+    np.testing.assert_array_equal(scalar.step_rewards, np.full(9, -1.0))
+    assert scalar.step_reward == -1.0 and isinstance(scalar.step_reward, float)
+
+
+@pytest.mark.parametrize(
+    "step_reward,err,match",
+    [
+        ([-1.0] * 3, ValueError, r"one per action \(4: N, E, S, W\), got 3"),
+        ([-1.0] * 5, ValueError, r"one per action \(4: N, E, S, W\), got 5"),
+        ([-1.0, float("nan"), -1.0, -1.0], ValueError, r"step_reward\[1\] \(E\)"),
+        ([-1.0, "a", -1.0, -1.0], TypeError, r"step_reward\[1\] \(E\) must be a real"),
+        ([-1.0, True, -1.0, -1.0], TypeError, r"step_reward\[1\]"),
+        ("-1", TypeError, "step_reward must be a real number"),
+    ],
+)
+def test_bad_per_action_step_rewards_are_refused(step_reward, err, match):
+    with pytest.raises(err, match=match):
+        mj.GridWorld.from_ascii(
+            MAP_2D, connectivity=4, stay=False, step_reward=step_reward
+        )
+
+
+def test_gymnasium_wrapper_pays_the_per_action_reward():
+    pytest.importorskip("gymnasium")
+    from mfpt_jax.envs.gymnasium import GridWorldEnv
+
+    env = mj.GridWorld.from_ascii(
+        "S.G",
+        connectivity=4,
+        stay=False,
+        step_reward=(-1, -2, -3, -4),
+        goal_reward=0.0,
+        pay_step_into_goal=True,
+    )
+    gym_env = GridWorldEnv(env)
+    gym_env.reset(seed=0)
+    assert gym_env.step(3)[1] == -4.0  # W into the wall
+    assert gym_env.step(1)[1] == -2.0  # E
+    s, r, terminated, _, _ = gym_env.step(1)  # E into the goal
+    assert (s, r, terminated) == (env.goal, -2.0, True)

@@ -276,7 +276,7 @@ class GridWorldEnv(gymnasium.Env):
     """A `GridWorld` as a Gymnasium environment.
 
     Observations are state indices (`Discrete(S)`), actions are the world's actions
-    (`Discrete(9)` in 2D, `Discrete(7)` in 3D, see `GridWorld.action_names`). An
+    (`Discrete(A)`, A = `world.num_actions`: 9 in 2D, 7 in 3D by default). An
     episode starts at `world.start` (or a uniformly random non-goal state with
     `random_start=True`, or `reset(options={"state": s})`) and terminates on
     entering the goal; truncate it with `gymnasium.wrappers.TimeLimit`. Each step
@@ -352,7 +352,7 @@ class GridWorldEnv(gymnasium.Env):
             a = int(self.np_random.integers(self.action_space.n))
         self._state = int(self._succ[self._state, a])
         terminated = self._state == w.goal
-        reward = w.goal_reward if terminated else w.step_reward
+        reward = w.reward_of(a, self._state)
         return self._state, float(reward), bool(terminated), False, {}
 
     def render(self):
