@@ -39,9 +39,7 @@ def stratified(n):
 def test_epsilon_greedy_breaks_ties_uniformly_and_explores_uniformly(eps):
     q = jnp.array([0.0, 1.0, 1.0, -2.0, 1.0])
     n = 30_000
-    acts = jax.jit(jax.vmap(lambda u: policy.epsilon_greedy(q, eps, u)))(
-        stratified(n)
-    )
+    acts = jax.jit(jax.vmap(lambda u: policy.epsilon_greedy(q, eps, u)))(stratified(n))
     counts = np.bincount(np.asarray(acts), minlength=5)
     expected = np.full(5, eps / 5) + (1 - eps) * np.array([0, 1, 1, 0, 1]) / 3
     np.testing.assert_allclose(counts / n, expected, atol=3 / n)
