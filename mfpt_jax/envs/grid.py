@@ -36,8 +36,8 @@ __all__ = ["ACTIONS_2D", "ACTIONS_3D", "MOVES_2D", "MOVES_3D", "GridWorld"]
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class GridWorld:
-    """A grid world. Build it with `from_ascii`, `from_array`, `random` or
-    `dyna_maze`.
+    """A grid world. Build it with `from_ascii`, `from_array`, `random`,
+    `dyna_maze` or `from_movingai`.
 
     Attributes:
       free: bool (rows, cols) or (layers, rows, cols): True where there is no
@@ -226,6 +226,14 @@ class GridWorld:
             slip=slip,
             **opts,
         )
+
+    @classmethod
+    def from_movingai(cls, map_path, scen_path=None, scenario: int = 0, **options):
+        """A Moving AI benchmark map (octile, no corner cutting, sqrt(2) diagonals):
+        see `mfpt_jax.envs.movingai.load`, which takes the same arguments."""
+        from mfpt_jax.envs import movingai
+
+        return movingai.load(map_path, scen_path, scenario, **options)
 
     # -- geometry -------------------------------------------------------------------
 
