@@ -1,15 +1,23 @@
 """Worlds as JSON-like specs, so a results row records exactly what it ran on.
 
-Two kinds:
+Kinds:
   * "random": `GridWorld.random(shape, obstacle_density, map_seed)`, start in the
     first cell and goal in the last.
   * "boxes": axis-aligned boxes in the unit square/cube, rasterised at a given
     resolution (a cell is an obstacle when its centre lies in a box), with start
     and goal given as points. The same boxes at several resolutions give the same
     world at several voxel sizes (paper Fig. 7).
+  * "dyna_maze": `GridWorld.dyna_maze(scale)` (Sutton & Barto Example 8.1/8.4).
+  * "movingai": a Moving AI benchmark problem, `GridWorld.from_movingai(map, scen,
+    scenario)`; a file name that does not exist but is bundled ("arena.map",
+    "arena.map.scen") is the bundled file.
+  * "gymnasium": a Gymnasium toy-text env by id (FrozenLake, CliffWalking, Taxi),
+    its model from `TabularMDP.from_gymnasium`; `make_env` returns a `ModelWorld`.
 
 Coordinates follow the grid's axes: (row, col) in 2D with row 0 at the top, and
-(layer, row, col) in 3D with layer 0 at the bottom.
+(layer, row, col) in 3D with layer 0 at the bottom. Without a "gamma" entry a spec
+runs at its world's own discount: 0.95 for the Dyna maze (the book's), 1 for Moving
+AI (V* = -path length), 0.99 otherwise.
 
     spec = random_grid((30, 30), density=0.2, map_seed=0)
     env, mdp = make_mdp(spec)
@@ -17,9 +25,16 @@ Coordinates follow the grid's axes: (row, col) in 2D with row 0 at the top, and
 
 from __future__ import annotations
 
+import dataclasses
+import os
+
 import numpy as np
 
 from mfpt_jax.envs.grid import GridWorld
+from mfpt_jax.mdp import TabularMDP
+
+DEFAULT_GAMMA = {"dyna_maze": 0.95, "movingai": 1.0}
+KINDS = ("random", "boxes", "dyna_maze", "movingai", "gymnasium")
 
 # Fig. 1-like 2D block world: start bottom-left, goal top-right, grey blocks.
 BLOCKS_2D = {
@@ -116,6 +131,111 @@ def box_world(
     }
 
 
+def dyna_maze_world(scale=1, *, slip=0.0, gamma=0.95) -> dict:
+    """Spec of the Dyna maze with k x k blocks per cell (`GridWorld.dyna_maze`)."""
+    return {
+        "kind": "dyna_maze",
+        "scale": int(scale),
+        "slip": float(slip),
+        "gamma": float(gamma),
+    }
+
+
+def movingai_world(
+    map_path,
+    scen_path=None,
+    scenario=0,
+    *,
+    start=None,
+    goal=None,
+    slip=0.0,
+    drop_unreachable=False,
+    gamma=1.0,
+) -> dict:
+    """Spec of a Moving AI benchmark problem (`mfpt_jax.envs.movingai.load`):
+    problem `scenario` of `scen_path`, or the cells `start` and `goal`."""
+    spec = {
+        "kind": "movingai",
+        "map": os.fspath(map_path),
+        "scen": None if scen_path is None else os.fspath(scen_path),
+        "scenario": int(scenario),
+        "slip": float(slip),
+        "drop_unreachable": bool(drop_unreachable),
+        "gamma": float(gamma),
+    }
+    if start is not None or goal is not None:
+        spec["start"] = None if start is None else [int(c) for c in start]
+        spec["goal"] = None if goal is None else [int(c) for c in goal]
+    return spec
+
+
+def gymnasium_world(env_id, *, kwargs=None, start=None, goal=None, gamma=0.99):
+    """Spec of a Gymnasium toy-text env, e.g. `gymnasium_world("FrozenLake-v1",
+    kwargs={"is_slippery": False})`; `start`/`goal` override the defaults of
+    `ModelWorld.of_gymnasium`."""
+    spec = {
+        "kind": "gymnasium",
+        "id": str(env_id),
+        "kwargs": dict(kwargs or {}),
+        "gamma": float(gamma),
+    }
+    for name, v in (("start", start), ("goal", goal)):
+        if v is not None:
+            spec[name] = int(v)
+    return spec
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ModelWorld:
+    """A world known by its model only (a Gymnasium toy-text table), with what
+    sweeps read from a `GridWorld`: `start`, `goal`, `num_states`, `to_mdp`.
+
+    Attributes:
+      env: the Gymnasium env whose `unwrapped.P` table is the model.
+      start: the fixed start state, or None where episodes start at random.
+      goal: the target: a state index, or a bool mask [S].
+      num_states, num_actions: the model's sizes (Taxi's has one extra absorbing
+        state, see `mfpt_jax.envs.gymnasium`).
+    """
+
+    env: object
+    start: int | None
+    goal: int | np.ndarray
+    num_states: int
+    num_actions: int
+
+    @classmethod
+    def of_gymnasium(cls, env, start=None, goal=None) -> ModelWorld:
+        """Defaults: the start is the initial state when the env's
+        `initial_state_distrib` is a point mass (else None); the goal is the
+        terminal state(s) entered by the highest-reward transitions into terminal
+        states (FrozenLake: the goal, not the holes; CliffWalking: 47; Taxi: the
+        absorbing drop-off state 500)."""
+        mdp = TabularMDP.from_gymnasium(env, 0.99)
+        S = mdp.num_states
+        if start is None:
+            init = getattr(env.unwrapped, "initial_state_distrib", None)
+            init = None if init is None else np.asarray(init, float)
+            if init is not None and init.shape == (len(init),) and init.max() == 1:
+                start = int(np.argmax(init))
+        if goal is None:
+            ns, pr = np.asarray(mdp.next_state), np.asarray(mdp.prob)
+            rw, term = np.asarray(mdp.reward), np.asarray(mdp.terminal)
+            into = term[ns] & (pr > 0)
+            if not into.any():
+                raise ValueError(f"{env}: no terminal state; give the spec a 'goal'")
+            goal = np.zeros(S, bool)
+            goal[ns[into & (rw == rw[into].max())]] = True
+            goal = int(np.flatnonzero(goal)[0]) if goal.sum() == 1 else goal
+        for name, v in (("start", start), ("goal", goal)):
+            if isinstance(v, int) and not 0 <= v < S:
+                raise ValueError(f"{name} must lie in [0, {S}), got {v}")
+        return cls(env, start, goal, S, mdp.num_actions)
+
+    def to_mdp(self, gamma=0.99, dtype=None) -> TabularMDP:
+        return TabularMDP.from_gymnasium(self.env, gamma, dtype=dtype)
+
+
 def rasterize(boxes, resolution) -> np.ndarray:
     """bool array of shape `resolution`: True where the cell centre is in no box.
 
@@ -146,8 +266,21 @@ def point_to_cell(point, resolution) -> tuple[int, ...]:
     )
 
 
-def make_env(spec: dict) -> GridWorld:
-    """Builds the GridWorld of a spec (see `random_grid`, `box_world`)."""
+def _data_file(path):
+    """A path, or the bundled Moving AI file of that name if no such file exists."""
+    if path is None or os.path.exists(path) or os.path.dirname(path):
+        return path
+    from mfpt_jax.envs import movingai
+
+    try:
+        return movingai.bundled(path)
+    except ValueError:
+        return path  # the loader reports the missing file
+
+
+def make_env(spec: dict) -> GridWorld | ModelWorld:
+    """Builds the world of a spec (see `random_grid`, `box_world`,
+    `dyna_maze_world`, `movingai_world`, `gymnasium_world`)."""
     kind = spec.get("kind")
     common = {k: spec[k] for k in ("slip", "goal_reward", "step_reward") if k in spec}
     if kind == "random":
@@ -175,16 +308,46 @@ def make_env(spec: dict) -> GridWorld:
                 "the start (a gap is narrower than one cell; raise the resolution)"
             )
         return env
-    raise ValueError(f"spec['kind'] must be 'random' or 'boxes', got {kind!r}")
+    if kind == "dyna_maze":
+        return GridWorld.dyna_maze(spec.get("scale", 1), **common)
+    if kind == "movingai":
+        from mfpt_jax.envs import movingai
+
+        cells = {k: spec[k] for k in ("start", "goal") if spec.get(k) is not None}
+        return movingai.load(
+            _data_file(spec["map"]),
+            _data_file(spec.get("scen")),
+            spec.get("scenario", 0),
+            slip=spec.get("slip", 0.0),
+            drop_unreachable=spec.get("drop_unreachable", False),
+            **cells,
+        )
+    if kind == "gymnasium":
+        import gymnasium
+
+        env = gymnasium.make(spec["id"], **spec.get("kwargs", {}))
+        return ModelWorld.of_gymnasium(env, spec.get("start"), spec.get("goal"))
+    raise ValueError(f"spec['kind'] must be one of {KINDS}, got {kind!r}")
 
 
 def make_mdp(spec: dict, dtype=None):
-    """(env, mdp) of a spec; gamma from the spec (default 0.99)."""
+    """(env, mdp) of a spec; gamma from the spec (default: `DEFAULT_GAMMA` of its
+    kind, else 0.99)."""
     env = make_env(spec)
-    return env, env.to_mdp(gamma=spec.get("gamma", 0.99), dtype=dtype)
+    gamma = spec.get("gamma", DEFAULT_GAMMA.get(spec.get("kind"), 0.99))
+    return env, env.to_mdp(gamma=gamma, dtype=dtype)
 
 
 def describe(spec: dict) -> str:
-    """Short label such as '30x30 random' or '10x10x10 boxes'."""
+    """Short label such as '30x30 random', '10x10x10 boxes', 'dyna maze x3',
+    'arena.map #7' or 'FrozenLake-v1'."""
+    kind = spec.get("kind", "?")
+    if kind == "dyna_maze":
+        return f"dyna maze x{spec.get('scale', 1)}"
+    if kind == "movingai":
+        where = f"#{spec.get('scenario', 0)}" if spec.get("scen") else "start-goal"
+        return f"{os.path.basename(spec['map'])} {where}"
+    if kind == "gymnasium":
+        return str(spec.get("id"))
     dims = spec.get("shape") or spec.get("resolution")
-    return "x".join(str(d) for d in dims) + " " + spec.get("kind", "?")
+    return "x".join(str(d) for d in dims) + " " + kind
