@@ -21,6 +21,7 @@ from mfpt_jax.mdp import (
 )
 from mfpt_jax.precision import PrecisionWarning
 from mfpt_jax.solvers.mfpt import mfpt, mfpt_order
+from mfpt_jax.solvers.optimal import optimal_policy
 from mfpt_jax.solvers.vi import (
     Solution,
     gauss_seidel,
@@ -61,6 +62,7 @@ __all__ = [
     "mfpt",
     "mfpt_order",
     "mfpt_vi",
+    "optimal_policy",
     "optimal_values",
     "policy_chain",
     "policy_evaluation",

@@ -213,9 +213,13 @@ def policy_chain(mdp: TabularMDP, policy: jax.Array):
 def policy_evaluation(mdp: TabularMDP, policy, *, method: str = "auto") -> jax.Array:
     """Exact value of a deterministic policy: V = r_pi + gamma P_pi V.
 
-    Solved on the non-terminal states (terminal states have V = 0). With gamma = 1,
-    states that do not reach a terminal state almost surely have a divergent
-    return and get -inf (the library's tasks pay a cost per step).
+    Solved on the non-terminal states (terminal states have V = 0). With gamma = 1
+    the value is the limit of the expected N-step return: finite where the
+    non-zero rewards stop almost surely (a loop that never terminates on zero
+    reward earns 0), +inf / -inf where a recurrent class with positive / negative
+    mean reward per step can be entered; where both can, the sign of the mean
+    reward per step decides, and a zero mean gives -inf (never NaN). See
+    `_undiscounted_split`.
 
     Args:
       mdp: the model.
@@ -238,17 +242,16 @@ def policy_evaluation(mdp: TabularMDP, policy, *, method: str = "auto") -> jax.A
 @functools.partial(jax.jit, static_argnames=("method",))
 def _policy_evaluation(mdp, policy, *, method):
     nxt, prob, rew = policy_chain(mdp, policy)
-    b = jnp.sum(prob * rew, -1)
+    b = jnp.where(mdp.terminal, 0, jnp.sum(prob * rew, -1))
     S = nxt.shape[0]
 
-    def sure_set():
-        self_loop = jnp.zeros_like(prob).at[:, 0].set(1)
-        n = jnp.where(mdp.terminal[:, None], jnp.arange(S)[:, None], nxt)
-        p = jnp.where(mdp.terminal[:, None], self_loop, prob)
-        return chain.almost_sure(n, p, mdp.terminal)
+    def discounted():
+        return ~mdp.terminal, jnp.zeros(S, jnp.int32)
 
-    sure = lax.cond(mdp.gamma < 1, lambda: jnp.ones(S, bool), sure_set)
-    active = sure & ~mdp.terminal
+    def undiscounted():
+        return _undiscounted_split(mdp.terminal, nxt, prob, b)
+
+    active, sign = lax.cond(mdp.gamma < 1, discounted, undiscounted)
     if method == "dense":
         v = chain.solve_dense(nxt, prob, b, active, mdp.gamma)
     else:
@@ -256,4 +259,78 @@ def _policy_evaluation(mdp, policy, *, method):
         v, _, _ = chain.solve_iterative(
             nxt, prob, b, active, mdp.gamma, tol=tol, max_iters=10_000_000
         )
-    return jnp.where(sure | mdp.terminal, v, -jnp.inf)
+    inf = jnp.array(jnp.inf, v.dtype)
+    return jnp.where(active, v, jnp.where(sign > 0, inf, jnp.where(sign < 0, -inf, 0)))
+
+
+def _undiscounted_split(terminal, nxt, prob, b):
+    """The gamma = 1 case of `policy_evaluation`: which states have a finite value.
+
+    The value is the limit of the expected N-step return, lim_N E[sum_{t<N} r_t],
+    with b the expected reward per step (0 on terminal states, which absorb).
+
+      * A state is *settled* if it cannot reach a state with b != 0: its value is
+        0 (terminal states, zero-reward loops that never terminate).
+      * A state that reaches the settled set almost surely collects non-zero
+        rewards finitely often: its value is finite, the linear solve on the
+        *active* set (finite, not settled).
+      * Otherwise it enters, with positive probability, a recurrent class whose
+        rewards are not all 0, and the return grows like g(s) N with g the
+        long-run mean reward per step. If every such class it can enter has
+        rewards of one sign only, g(s) has that sign (graph analysis, exact).
+        Where both signs can occur (a recurrent class with mixed rewards, or
+        classes of both signs), g(s) = lim_t (P_lazy^t b)(s) is computed by power
+        iteration on the lazy chain (I + P) / 2 (same recurrent classes, always
+        aperiodic): +inf if g(s) > sqrt(eps) max(1, |b|), -inf otherwise. A zero
+        mean (an undefined or oscillating expectation, e.g. +inf and -inf equally
+        likely) is thus reported as -inf, never NaN.
+
+    Returns:
+      (active bool [S], sign int32 [S]): sign is +1 / -1 where the value is
+      +inf / -inf, 0 elsewhere.
+    """
+    S = nxt.shape[0]
+    self_loop = jnp.zeros_like(prob).at[:, 0].set(1)
+    n = jnp.where(terminal[:, None], jnp.arange(S)[:, None], nxt)
+    p = jnp.where(terminal[:, None], self_loop, prob)
+    # Three seeds at once: rewards != 0, > 0, < 0. With R1 = "can reach the
+    # seed", a state sees the seed only finitely often iff it reaches ~R1 almost
+    # surely, i.e. (chain.almost_sure) it is not in R3 = reaches(~R2, blocked=~R1)
+    # with R2 = reaches(~R1). One traced `reaches`, run in three stages.
+    seeds = jnp.stack([b != 0, b > 0, b < 0])
+    reach = jax.vmap(chain.reaches, in_axes=(None, None, 0, 0))
+
+    def stage(i, r):
+        seed = jnp.where(i == 0, seeds, ~r[jnp.maximum(i - 1, 0)])
+        blocked = (i == 2) & ~r[0]
+        return r.at[i].set(reach(n, p, seed, blocked))
+
+    r = lax.fori_loop(0, 3, stage, jnp.zeros((3, 3, S), bool))
+    settled, finite = ~r[0, 0], ~r[2, 0]
+    pos, neg = r[2, 1], r[2, 2]  # rewards of that sign forever, with prob > 0
+    both = pos & neg
+    g = _mean_reward(n, p, b, jnp.any(both))
+    thr = jnp.sqrt(jnp.finfo(b.dtype).eps) * jnp.maximum(1.0, jnp.max(jnp.abs(b)))
+    up = jnp.where(both, g > thr, pos)
+    sign = jnp.where(finite, 0, jnp.where(up, 1, -1)).astype(jnp.int32)
+    return finite & ~settled & ~terminal, sign
+
+
+def _mean_reward(n, p, b, needed, max_iters=100_000):
+    """g = lim_t P_lazy^t b, the long-run mean reward per step [S] (power
+    iteration on the lazy chain x <- (x + P x) / 2; no iterations unless
+    `needed`). Stops when a step changes x by <= 16 eps max|b|."""
+    bscale = jnp.maximum(1.0, jnp.max(jnp.abs(b)))
+    goal = 16 * jnp.finfo(b.dtype).eps * bscale
+
+    def cond(c):
+        return needed & (c[1] < max_iters) & (c[2] > goal)
+
+    def body(c):
+        x, it, _ = c
+        new = 0.5 * (x + chain.pdot(n, p, x))
+        return new, it + 1, jnp.max(jnp.abs(new - x))
+
+    inf = jnp.array(jnp.inf, b.dtype)
+    g, _, _ = lax.while_loop(cond, body, (b, jnp.array(0), inf))
+    return g

@@ -150,3 +150,126 @@ def test_policy_evaluation_vmaps_over_policies(model):
         np.testing.assert_allclose(
             g, oracle_policy_value(P, R, terminal, 0.9, p), atol=1e-10
         )
+
+
+# ----------------------------------------------------------------------------------
+# gamma = 1: finite, +inf or -inf by the rewards that go on forever
+
+LOOPS = 11  # one shape for the hand-made chains below
+
+
+def loops_chain():
+    """Hand-made chain (one action) and its values at gamma = 1, worked out by hand.
+
+    0: zero-reward self-loop (never ends)      -> 0
+    1: self-loop paying -1                     -> -inf
+    2: self-loop paying +1                     -> +inf
+    3: pays 3, then 0 or the terminal 4        -> 3 (finite, then a zero loop)
+    5: to 1 or 2 (mean reward per step 0)      -> -inf (a zero mean counts as -inf)
+    6 <-> 7 paying +2 and -1 (mean +1/2)       -> +inf
+    8 <-> 9 paying +1 and -1 (mean 0)          -> -inf
+    10: to 2 or the terminal                   -> +inf
+    """
+    S = LOOPS
+    P = np.zeros((S, 1, S))
+    R = np.zeros((S, 1))
+    P[0, 0, 0] = P[1, 0, 1] = P[2, 0, 2] = P[4, 0, 4] = 1.0
+    R[1], R[2] = -1.0, 1.0
+    P[3, 0, [0, 4]] = 0.5
+    R[3] = 3.0
+    P[5, 0, [1, 2]] = 0.5
+    P[6, 0, 7] = P[7, 0, 6] = P[8, 0, 9] = P[9, 0, 8] = 1.0
+    R[6], R[7], R[8], R[9] = 2.0, -1.0, 1.0, -1.0
+    P[10, 0, [2, 4]] = 0.5
+    inf = np.inf
+    want = [0.0, -inf, inf, 3.0, 0.0, -inf, inf, inf, -inf, -inf, inf]
+    return P, R, np.arange(S) == 4, want
+
+
+@pytest.mark.parametrize("method", ["dense", "iterative"])
+def test_undiscounted_evaluation_is_zero_on_zero_loops_and_signed_inf_elsewhere(method):
+    P, R, terminal, want = loops_chain()
+    mdp = mj.TabularMDP.from_dense(P, R, terminal=terminal, gamma=1.0)
+    v = mj.policy_evaluation(mdp, jnp.zeros(LOOPS, jnp.int32), method=method)
+    assert np.asarray(v).tolist() == want
+
+
+def oracle_undiscounted(Pc, b, terminal):
+    """V at gamma = 1 from the chain's recurrent classes (SciPy strongly connected
+    components), their stationary distributions and absorption probabilities,
+    with the rule of `policy_evaluation`: finite where every class the state can
+    enter pays 0; else the sign of the rewards of those classes if they have one
+    sign, else the sign of the mean reward per step (0 counting as -inf).
+
+    Returns (V [S], bool [S] where the mean reward per step decided)."""
+    from scipy.sparse.csgraph import connected_components
+
+    S = len(b)
+    Pc = Pc.copy()
+    Pc[terminal] = 0.0
+    Pc[terminal, np.flatnonzero(terminal)] = 1.0
+    b = np.where(terminal, 0.0, b)
+    n, label = connected_components(Pc > 0, directed=True, connection="strong")
+    closed = [c for c in range(n) if np.all(label[np.nonzero(Pc[label == c])[1]] == c)]
+    trans = ~np.isin(label, closed)
+    H = np.zeros((S, len(closed)))  # absorption probabilities into each class
+    gains, signs = [], []
+    for j, c in enumerate(closed):
+        m = label == c
+        k = m.sum()
+        # stationary distribution of the class: pi (P - I) = 0, sum pi = 1
+        M = np.vstack([(Pc[np.ix_(m, m)] - np.eye(k)).T, np.ones(k)])
+        pi = np.linalg.lstsq(M, np.r_[np.zeros(k), 1.0], rcond=None)[0]
+        gains.append(pi @ b[m])
+        signs.append({int(np.sign(x)) for x in b[m] if x != 0})
+        H[m, j] = 1.0
+        if trans.any():
+            A = np.eye(trans.sum()) - Pc[np.ix_(trans, trans)]
+            H[trans, j] = np.linalg.solve(A, Pc[np.ix_(trans, m)].sum(1))
+    V = np.zeros(S)
+    mixed = np.zeros(S, bool)
+    if trans.any():
+        A = np.eye(trans.sum()) - Pc[np.ix_(trans, trans)]
+        V[trans] = np.linalg.solve(A, b[trans])  # used only where all classes pay 0
+    for s in range(S):
+        enter = [j for j in range(len(closed)) if H[s, j] > 1e-12 and signs[j]]
+        if not enter:
+            continue
+        sgn = set().union(*(signs[j] for j in enter))
+        if len(sgn) == 1:
+            V[s] = sgn.pop() * np.inf
+        else:
+            mixed[s] = True
+            g = sum(H[s, j] * gains[j] for j in enter)
+            V[s] = np.inf if g > 1e-9 else -np.inf
+    return V, mixed
+
+
+@pytest.mark.parametrize("method", ["dense", "iterative"])
+def test_undiscounted_evaluation_of_random_chains_matches_a_recurrent_class_oracle(
+    method,
+):
+    S, K = 9, 3
+    rng = np.random.default_rng(5)
+    checked = {"finite": 0, "+inf": 0, "-inf": 0, "by the mean": 0}
+    for _ in range(40):
+        nxt = rng.integers(0, S, size=(S, 1, K))
+        w = rng.uniform(0.5, 1.0, size=(S, 1, K)) * (rng.random((S, 1, K)) < 0.7)
+        w[:, :, 0] += 0.5  # at least one successor
+        prob = w / w.sum(-1, keepdims=True)
+        rew = rng.choice([0.0, 0.0, 0.0, 1.0, -1.0, 2.5, -2.5], size=(S, 1))
+        terminal = rng.random(S) < 0.2
+        mdp = mj.TabularMDP.from_successors(nxt, prob, rew, terminal, gamma=1.0)
+        Pc = np.zeros((S, S))
+        np.add.at(Pc, (np.arange(S)[:, None], nxt[:, 0]), prob[:, 0])
+        want, mixed = oracle_undiscounted(Pc, rew[:, 0], terminal)
+        v = np.asarray(
+            mj.policy_evaluation(mdp, jnp.zeros(S, jnp.int32), method=method)
+        )
+        np.testing.assert_allclose(v, want, rtol=1e-9, atol=1e-9)
+        assert not np.isnan(v).any()
+        checked["finite"] += np.isfinite(want).sum()
+        checked["+inf"] += np.isposinf(want).sum()
+        checked["-inf"] += np.isneginf(want).sum()
+        checked["by the mean"] += mixed.sum()
+    assert min(checked.values()) >= 10, checked  # every kind of value was seen

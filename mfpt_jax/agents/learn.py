@@ -489,12 +489,10 @@ def _result(st, ag, done, it_opt, n_curve, curves, paper):
 
 
 def optimal_values(mdp: TabularMDP) -> jax.Array:
-    """V* [S]: value iteration to a dtype-appropriate tolerance, then the exact
-    value of its greedy policy (so rounding in V* is that of one linear solve)."""
-    _checks.mdp(mdp)
-    tol = 1e-10 if mdp.dtype.itemsize >= 8 else 1e-4
-    sol = value_iteration(mdp, tol=tol, max_sweeps=100_000)
-    return policy_evaluation(mdp, sol.policy)
+    """V* [S] at any gamma: `mfpt_jax.solvers.optimal.optimal_values`."""
+    from mfpt_jax.solvers.optimal import optimal_values as exact
+
+    return exact(mdp)
 
 
 def _eval_mask(st: Static, mdp: TabularMDP, target, start):
