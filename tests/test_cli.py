@@ -11,12 +11,6 @@ import pytest
 from mfpt_jax import cli
 from mfpt_jax import experiments as ex
 
-try:
-    from mfpt_jax import agents
-except ImportError:  # the learners are not in this checkout yet
-    agents = None
-needs_learner = pytest.mark.skipif(agents is None, reason="mfpt_jax.agents missing")
-
 
 def test_help_of_every_subcommand_explains_itself(capsys):
     with pytest.raises(SystemExit) as e:
@@ -74,7 +68,6 @@ def test_format_table_shows_medians_and_intervals():
     assert "mfpt_q" in text and "200 [100, 300]" in text and "100%" in text
 
 
-@needs_learner
 def test_tiny_demo_writes_a_table_figures_and_the_results_file(tmp_path, capsys):
     out = tmp_path / "demo"
     code = cli.main(
@@ -107,7 +100,6 @@ def test_tiny_demo_writes_a_table_figures_and_the_results_file(tmp_path, capsys)
     assert (out / "summary.csv").read_text().startswith("algorithm")
 
 
-@needs_learner
 def test_tiny_train_prints_each_seed_and_writes_json(tmp_path, capsys):
     path = tmp_path / "t.json"
     code = cli.main(

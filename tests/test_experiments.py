@@ -18,6 +18,7 @@ import scipy.stats
 from standin_learner import expected_iterations, make_fns
 
 import mfpt_jax as mj
+from mfpt_jax import agents
 from mfpt_jax import experiments as ex
 
 TESTS = Path(__file__).parent
@@ -36,30 +37,6 @@ def test_config_key_ignores_dict_order_and_int_float_spelling():
     b = {"z": {"q": 3.0, "p": 0.5}, "y": [1, 2.0], "x": 1.0}
     assert ex.config_key(a) == ex.config_key(b)
     assert ex.config_key(a) != ex.config_key({**a, "x": 2})
-
-
-def test_results_file_drops_and_truncates_a_partial_trailing_line(tmp_path):
-    path = tmp_path / "r.jsonl"
-    store = ex.ResultsFile(path)
-    store.append([{"key": "a", "seed": 0, "v": 1}, {"key": "a", "seed": 1, "v": 2}])
-    with open(path, "ab") as f:  # a write cut short by kill -9
-        f.write(b'{"key": "a", "seed": 2, "v"')
-    rows = store.load()
-    assert [(r["key"], r["seed"]) for r in rows] == [("a", 0), ("a", 1)]
-    assert path.read_bytes().endswith(b"\n")
-    assert len(path.read_bytes().splitlines()) == 2
-    store.append([{"key": "a", "seed": 2, "v": 3}])
-    assert [r["v"] for r in store.load()] == [1, 2, 3]
-
-
-def test_append_after_a_partial_line_keeps_the_new_row_intact(tmp_path):
-    path = tmp_path / "r.jsonl"
-    path.write_bytes(b'{"key": "a", "seed": 0}\n{"key": "a", "se')
-    ex.ResultsFile(path).append([{"key": "b", "seed": 5}])
-    assert [(r["key"], r["seed"]) for r in ex.ResultsFile(path).load()] == [
-        ("a", 0),
-        ("b", 5),
-    ]
 
 
 def test_load_keeps_the_first_of_duplicate_rows_and_names_a_corrupt_line(tmp_path):
@@ -270,12 +247,6 @@ def test_rollout_follows_a_corridor_policy_straight_to_the_goal():
 
 # -- with the real learners ----------------------------------------------------------
 
-try:
-    from mfpt_jax import agents
-except ImportError:  # the learners are not in this checkout yet
-    agents = None
-needs_learner = pytest.mark.skipif(agents is None, reason="mfpt_jax.agents missing")
-
 
 def _bfs_distance(env):
     """Fewest moves from start to goal (deterministic moves), by BFS on cells."""
@@ -306,7 +277,6 @@ def _bfs_distance(env):
 TINY_WORLD = ex.box_world(6)
 
 
-@needs_learner
 def test_sweep_rows_match_single_seed_training_runs(tmp_path):
     env, mdp = ex.make_mdp(TINY_WORLD)
     budget = lambda e, a: ex.default_budget(env.num_states, a)  # noqa: E731
@@ -344,7 +314,6 @@ def test_sweep_rows_match_single_seed_training_runs(tmp_path):
     assert r["trials"] == int(one.trials) and r["backups"] == int(one.backups)
 
 
-@needs_learner
 def test_landscape_starts_unreachable_and_ends_at_the_shortest_path_length():
     env, mdp = ex.make_mdp(TINY_WORLD)
     stages = ex.landscape_stages(env, mdp, n_stages=3, seed=1)

@@ -1,5 +1,6 @@
 """Experiments: worlds as specs, resumable sweeps, summaries, rollouts."""
 
+from mfpt_jax.experiments.claims import Claims
 from mfpt_jax.experiments.landscape import landscape_stages, learned_landscape
 from mfpt_jax.experiments.metrics import median_coverage, median_interval, summarize
 from mfpt_jax.experiments.paper import (
@@ -12,9 +13,15 @@ from mfpt_jax.experiments.paper import (
     scaling_sweep,
     sized_plan_every,
 )
-from mfpt_jax.experiments.results import ResultsFile, config_key
+from mfpt_jax.experiments.progress import Progress
+from mfpt_jax.experiments.results import (
+    ResultsFile,
+    ResultsFormatError,
+    ResultsWarning,
+    config_key,
+)
 from mfpt_jax.experiments.rollout import rollout
-from mfpt_jax.experiments.sweep import Cell, Progress, grid, run_cell, run_sweep
+from mfpt_jax.experiments.sweep import Cell, grid, run_cell, run_sweep
 from mfpt_jax.experiments.worlds import (
     BLOCKS_2D,
     WALLS_3D,
@@ -33,8 +40,11 @@ __all__ = [
     "SIZED_PAIRS",
     "WALLS_3D",
     "Cell",
+    "Claims",
     "Progress",
     "ResultsFile",
+    "ResultsFormatError",
+    "ResultsWarning",
     "box_world",
     "config_key",
     "crossovers",

@@ -1,12 +1,21 @@
-"""Resumable sweeps over (algorithm x world x seed).
+"""Resumable sweeps over (algorithm x world x seed), shareable by several processes.
 
 A `Cell` is one algorithm on one world with a list of seeds. Its seeds run as one
 `train_batch` call (one compile per world shape and algorithm), then each seed's
 compute time is measured by running `train` again without evaluation for exactly
-its `iterations_to_optimal` (compile excluded). The cell's rows, one per seed, are
-appended to the results file as soon as the cell is done. A rerun loads the file,
-skips every (key, seed) already there and runs only what is missing, so Ctrl-C or
-kill -9 at any moment loses at most the cell in flight.
+its `iterations_to_optimal` (compile excluded; see `time_train`). The cell's rows,
+one per seed, are appended to the results file as soon as the cell is done. A
+rerun loads the file, skips every (key, seed) already there and runs only what is
+missing, so Ctrl-C or kill -9 at any moment loses at most the cell in flight.
+
+Several sweeps may share one results file at once: each claims a cell before
+computing it (`claims.Claims`, records in `<results>.claims/`), skips cells that
+another live sweep holds, takes over the claims of dead ones, and at the end
+waits for the cells the others are still computing. Every cell is computed once.
+
+A cell's key covers everything that changes its results: algorithm, world, agent
+fields, budgets, the float dtype (float64 needs JAX's x64 mode) and the library
+version; rows also record the jax version, device and host.
 
     cells = grid(["q_learning", "mfpt_q"], [random_grid((10, 10))], seeds=range(8),
                  max_iterations=200_000, eval_every=1000)
@@ -18,15 +27,29 @@ from __future__ import annotations
 import dataclasses
 import math
 import platform
-import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
 
 import jax
 import numpy as np
 
+from mfpt_jax.experiments.claims import Claims
+from mfpt_jax.experiments.progress import Progress
 from mfpt_jax.experiments.results import ResultsFile, config_key
 from mfpt_jax.experiments.worlds import describe, make_mdp
+
+
+def library_version() -> str:
+    from mfpt_jax import __version__
+
+    return __version__
+
+
+def effective_dtype(dtype=None) -> str:
+    """The float dtype models are built with: `dtype`, or JAX's default float,
+    as JAX runs it (float64 is float32 unless x64 is enabled)."""
+    dt = jax.numpy.zeros(()).dtype if dtype is None else jax.numpy.dtype(dtype)
+    return jax.dtypes.canonicalize_dtype(dt).name
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,6 +64,7 @@ class Cell:
       eval_every: iterations between evaluations of the greedy policy.
       agent: other AgentConfig fields (JSON-like values only).
       timing_repeats: reruns per seed for the compute time (median); 0 skips it.
+      dtype: float dtype of the model (None: JAX's default float).
     """
 
     algorithm: str
@@ -50,9 +74,11 @@ class Cell:
     eval_every: int
     agent: dict = dataclasses.field(default_factory=dict)
     timing_repeats: int = 1
+    dtype: str | None = None
 
     def config(self) -> dict:
-        """Everything that defines the cell's rows except the seed."""
+        """Everything that defines the cell's rows except the seed: its fields,
+        the effective dtype and the library version."""
         return {
             "algorithm": self.algorithm,
             "env": self.env,
@@ -60,6 +86,8 @@ class Cell:
             "max_iterations": int(self.max_iterations),
             "eval_every": int(self.eval_every),
             "timing_repeats": int(self.timing_repeats),
+            "dtype": effective_dtype(self.dtype),
+            "version": library_version(),
         }
 
     @property
@@ -68,6 +96,12 @@ class Cell:
 
     def label(self) -> str:
         return f"{self.algorithm} on {describe(self.env)}"
+
+    def size(self, seeds: int | None = None) -> float:
+        """Weight of the cell in the ETA: seeds x max_iterations."""
+        return float(len(self.seeds) if seeds is None else seeds) * max(
+            int(self.max_iterations), 1
+        )
 
 
 def grid(
@@ -79,6 +113,7 @@ def grid(
     eval_every: int | Callable[[dict, str], int],
     agent: dict | Callable[[dict, str], dict] | None = None,
     timing_repeats: int = 1,
+    dtype: str | None = None,
 ) -> list[Cell]:
     """Cells for every (world, algorithm), worlds outermost.
 
@@ -98,6 +133,7 @@ def grid(
             eval_every=int(pick(eval_every, e, a)),
             agent=dict(pick(agent, e, a) or {}),
             timing_repeats=timing_repeats,
+            dtype=dtype,
         )
         for e in envs
         for a in algorithms
@@ -105,51 +141,21 @@ def grid(
 
 
 def time_train(key, mdp, cfg, *, start, target, iterations, repeats=1):
-    """Median seconds of the compiled training loop for exactly `iterations`.
-
-    Equals timing `train(..., eval_every=None, max_iterations=iterations)` minus
-    its per-call host setup: the run is prepared once (validation, reachability
-    mask, learner state layout), then only the compiled loop is timed. That setup
-    currently costs ~2 s per call on this machine (an eager `chain.reaches`),
-    which would swamp the compute of small worlds. The warm-up (compile) call
-    runs one iteration: `max_iterations` is a traced bound, so the timed calls
-    reuse its program. V* is not needed without evaluation (zeros are passed).
-    """
+    """Median seconds of the compiled training loop for exactly `iterations`:
+    `mfpt_jax.agents.time_train` (the run is prepared and compiled once, by a
+    one-iteration warm-up, then only the compiled loop is timed, `repeats`
+    times)."""
     from mfpt_jax import agents
 
-    v0 = jax.numpy.zeros(mdp.num_states, mdp.dtype)
-    try:
-        from mfpt_jax.agents.learn import _prepare, _train
-
-        st, hp, env, _, n_curve = _prepare(mdp, cfg, start, target, 1, None, v0)
-
-        def run(n):
-            return jax.block_until_ready(
-                _train(key, env, hp, n, st=st, eval_every=None, n_curve=n_curve)
-            )
-    except (ImportError, TypeError, ValueError):  # learner internals changed
-
-        def run(n):
-            return jax.block_until_ready(
-                agents.train(
-                    key,
-                    mdp,
-                    cfg,
-                    start=start,
-                    target=target,
-                    max_iterations=n,
-                    eval_every=None,
-                    v_star=v0,
-                )
-            )
-
-    run(1)
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        run(int(iterations))
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times))
+    return agents.time_train(
+        key,
+        mdp,
+        cfg,
+        iterations=int(iterations),
+        start=start,
+        target=target,
+        repeats=repeats,
+    )
 
 
 def _default_fns():
@@ -161,43 +167,6 @@ def _default_fns():
         )
 
     return agents.AgentConfig, train_batch, time_train
-
-
-class Progress:
-    """A one-line text progress report on stderr: cells done, elapsed, ETA."""
-
-    def __init__(self, total: int, done: int = 0, stream=None, enabled=True):
-        self.total, self.done, self.ran = total, done, 0
-        self.stream = sys.stderr if stream is None else stream
-        self.enabled = enabled
-        self.t0 = time.perf_counter()
-        self.tty = getattr(self.stream, "isatty", lambda: False)()
-
-    def update(self, label: str = "", ran: bool = True) -> None:
-        self.done += 1
-        self.ran += ran
-        if not self.enabled:
-            return
-        el = time.perf_counter() - self.t0
-        left = self.total - self.done
-        eta = el / self.ran * left if self.ran else math.nan
-        msg = (
-            f"[sweep] {self.done}/{self.total} cells | elapsed {_hms(el)} | "
-            f"ETA {_hms(eta)} | {label}"
-        )
-        end = "\r" if self.tty and left else "\n"
-        print(msg.ljust(100 if self.tty else 0), end=end, file=self.stream, flush=True)
-
-
-def _hms(s: float) -> str:
-    if not math.isfinite(s):
-        return "--:--"
-    s = int(round(s))
-    return (
-        f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
-        if s >= 3600
-        else (f"{s // 60:02d}:{s % 60:02d}")
-    )
 
 
 def _trim_curve(it, gap):
@@ -221,11 +190,12 @@ def _plain_fields(cfg) -> dict:
 def run_cell(cell: Cell, done=frozenset(), *, fns=None) -> list[dict]:
     """Runs a cell's missing seeds and returns their rows (nothing is written)."""
     AgentConfig, train_batch, time_train = fns or _default_fns()
-    key = cell.key
+    config = cell.config()
+    key = config_key(config)
     seeds = [s for s in cell.seeds if (key, s) not in done]
     if not seeds:
         return []
-    env, mdp = make_mdp(cell.env)
+    env, mdp = make_mdp(cell.env, dtype=config["dtype"])
     cfg = AgentConfig(algorithm=cell.algorithm, **cell.agent)
     keys = jax.numpy.stack([jax.random.PRNGKey(s) for s in seeds])
     t0 = time.perf_counter()
@@ -260,7 +230,7 @@ def run_cell(cell: Cell, done=frozenset(), *, fns=None) -> list[dict]:
             {
                 "key": key,
                 "seed": int(s),
-                **cell.config(),
+                **config,
                 "label": cell.label(),
                 "agent_config": _plain_fields(cfg),
                 "num_states": int(mdp.num_states),
@@ -270,14 +240,16 @@ def run_cell(cell: Cell, done=frozenset(), *, fns=None) -> list[dict]:
                 "trials": int(res.trials[i]),
                 "iterations": int(res.iterations[i]),
                 "backups": int(res.backups[i]),
-                "plans": int(res.plans[i]) if hasattr(res, "plans") else None,
+                "plans": int(res.plans[i]),
                 "paper_iterations": int(res.paper_iterations[i]),
                 "compute_time_s": None if compute is None else float(compute),
                 "batch_wall_s": batch_wall,
                 "batch_size": len(seeds),
                 "curve_iterations": c_it,
                 "curve_gap": c_gap,
+                "mfpt_jax_version": config["version"],
                 "jax_version": jax.__version__,
+                "x64": bool(jax.config.jax_enable_x64),
                 "device": jax.devices()[0].platform,
                 "host": platform.node(),
                 "finished": stamp,
@@ -292,15 +264,23 @@ def run_sweep(
     *,
     progress: bool = True,
     fns=None,
+    wait: bool = True,
+    poll_s: float = 0.5,
 ) -> list[dict]:
     """Runs every cell not yet in `results`, appending each as it finishes.
+
+    Cells that another live sweep has claimed are skipped and revisited; with
+    `wait` the call returns only once every cell is stored (by this process or
+    another), taking over the claims of sweeps that died.
 
     Args:
       cells: from `grid` or built by hand; keys must be distinct.
       results: a path or a `ResultsFile`.
-      progress: print a progress line on stderr.
+      progress: show progress on stderr (a bar on a terminal, else a line per cell).
       fns: (AgentConfig, train_batch, time_train) to use instead of the library's
         (for tests and custom learners).
+      wait: wait for cells other sweeps are computing (else return without them).
+      poll_s: seconds between looks at cells claimed by other sweeps.
 
     Returns:
       The stored rows of these cells (old and new), in file order.
@@ -309,21 +289,49 @@ def run_sweep(
     keys = [c.key for c in cells]
     if len(set(keys)) != len(keys):
         raise ValueError("cells must be distinct: two cells have the same config")
+    claims = Claims(store.path)
+
+    def missing(c, k, done):
+        return sum((k, s) not in done for s in c.seeds)
+
     done = store.done()
-    finished = sum(all((c.key, s) in done for s in c.seeds) for c in cells)
-    bar = Progress(len(cells), finished, enabled=progress)
-    if progress and finished:
-        print(
-            f"[sweep] resuming: {finished}/{len(cells)} cells already in {store.path}",
-            file=sys.stderr,
-            flush=True,
+    todo = [
+        (c, k, c.size(missing(c, k, done))) for c, k in zip(cells, keys, strict=True)
+    ]
+    todo = [t for t in todo if t[2]]
+    weight = sum(w for _, _, w in todo)
+    bar = Progress(len(cells), len(cells) - len(todo), weight=weight, enabled=progress)
+    if todo and len(todo) < len(cells):
+        bar.note(
+            f"resuming: {len(cells) - len(todo)}/{len(cells)} cells already in "
+            f"{store.path}"
         )
-    for c in cells:
-        if all((c.key, s) in done for s in c.seeds):
-            continue
-        rows = run_cell(c, done, fns=fns)
-        store.append(rows)
-        done |= {(r["key"], r["seed"]) for r in rows}
-        bar.update(c.label())
+    told = False
+    try:
+        while todo:
+            waiting = []
+            for c, k, w in todo:
+                with claims.hold(k) as mine:
+                    if not mine:
+                        waiting.append((c, k, w))
+                        continue
+                    done = store.done()  # another sweep may have stored it
+                    n = missing(c, k, done)
+                    rows = run_cell(c, done, fns=fns) if n else []
+                    store.append(rows)
+                if not rows:  # stored by another sweep: out of the ETA
+                    bar.weight -= w
+                bar.update(c.label(), c.size(n) if rows else 0.0, ran=bool(rows))
+            todo = waiting
+            if todo and not wait:
+                bar.note(f"{len(todo)} cells left to other sweeps (wait=False)")
+                break
+            if todo and not told:
+                bar.note(f"waiting for {len(todo)} cells claimed by other sweeps")
+                told = True
+            if todo:
+                time.sleep(poll_s)
+    finally:
+        bar.close()
     wanted = set(keys)
     return [r for r in store.load() if r.get("key") in wanted]
