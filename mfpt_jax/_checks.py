@@ -1,8 +1,12 @@
 """Argument validation in plain Python/NumPy, run before anything is traced.
 
 Every check raises a `ValueError` or `TypeError` that names the parameter and what
-is allowed. Checks on values only run on concrete arrays; under `jit`/`vmap` the
-caller's arrays are tracers and only shapes can be checked.
+is allowed. Checks on values run on concrete arrays only, on the host (NumPy), so
+they also run inside `jit` for arrays captured from outside (closures, globals);
+arrays that are traced (arguments of a jitted or vmapped function) are only
+checked for shape and dtype. For traced values, `checked=True` on the public
+functions that take a policy or target adds `jax.experimental.checkify` checks,
+which report out-of-range entries when the call runs under `checkify.checkify`.
 """
 
 from __future__ import annotations
@@ -22,6 +26,17 @@ MAX_DENSE_ENTRIES = 2**28
 
 def is_concrete(*xs) -> bool:
     return not any(isinstance(x, jax.core.Tracer) for x in xs)
+
+
+def all_finite(x) -> bool:
+    """No NaN or inf in a concrete array (read on the host: works inside jit)."""
+    return bool(np.isfinite(np.asarray(x)).all())
+
+
+def host_range(x) -> tuple:
+    """(min, max) of a concrete array, read on the host (works inside jit)."""
+    h = np.asarray(x)
+    return h.min().item(), h.max().item()
 
 
 def host_array(x, name):
@@ -62,17 +77,64 @@ def entries(shape, name, limit=MAX_ENTRIES):
         )
 
 
-def float_dtype(dtype, like):
-    if dtype is None:
-        dt = np.asarray(like).dtype if not hasattr(like, "dtype") else like.dtype
-        dtype = dt if jnp.issubdtype(dt, jnp.floating) else jnp.zeros(()).dtype
+SUPPORTED_DTYPES = ("float32", "float64")
+
+
+def dtype(dtype, name="dtype"):
+    """A supported float dtype (float32 or float64) as JAX will run it.
+
+    Raises TypeError for anything else (float16/bfloat16 cannot resolve the
+    values of goal-directed tasks, see `mfpt_jax.precision`). float64 while JAX
+    runs without x64 warns (`precision.X64Warning`) and gives float32.
+    """
     try:
-        dtype = jnp.dtype(dtype)
+        dt = jnp.dtype(dtype)
     except TypeError:
-        raise TypeError(f"dtype must be a floating dtype, got {dtype!r}") from None
-    if not jnp.issubdtype(dtype, jnp.floating):
-        raise TypeError(f"dtype must be a floating dtype, got {dtype}")
-    return jax.dtypes.canonicalize_dtype(dtype)
+        dt = None
+    if dt is None or dt.name not in SUPPORTED_DTYPES:
+        got = dt.name if dt is not None else repr(dtype)
+        raise TypeError(
+            f"{name} must be one of {', '.join(SUPPORTED_DTYPES)}, got {got}"
+        )
+    out = jax.dtypes.canonicalize_dtype(dt)
+    if out != dt:
+        import warnings
+
+        from mfpt_jax.precision import X64Warning
+
+        warnings.warn(
+            f"{name}={dt.name} requested, but JAX runs without 64-bit floats: "
+            f"using {out.name}. Enable them with JAX_ENABLE_X64=1 in the "
+            'environment, or jax.config.update("jax_enable_x64", True) before '
+            "any array is created.",
+            X64Warning,
+            stacklevel=3,
+        )
+    return out
+
+
+def float_dtype(dtype_, like):
+    """`dtype(dtype_)` if given; else the dtype of `like` if it is a supported
+    float, else JAX's default float."""
+    if dtype_ is not None:
+        return dtype(dtype_)
+    dt = np.asarray(like).dtype if not hasattr(like, "dtype") else like.dtype
+    if not jnp.issubdtype(dt, jnp.floating) or jnp.dtype(dt).name not in (
+        SUPPORTED_DTYPES
+    ):
+        dt = jnp.zeros(()).dtype
+    return jax.dtypes.canonicalize_dtype(dt)
+
+
+def max_iterations(x, name="max_iterations"):
+    """An int in [0, 2**31): iteration counters are int32."""
+    if isinstance(x, bool) or not isinstance(x, numbers.Integral):
+        raise TypeError(f"{name} must be an int, got {x!r}")
+    if not 0 <= x < 2**31:
+        raise ValueError(
+            f"{name} must lie in [0, 2**31 - 1] (iteration counters are int32), got {x}"
+        )
+    return int(x)
 
 
 def probabilities(p, axis, name, atol=None):
@@ -204,8 +266,17 @@ def mdp(m):
     return m
 
 
-def target_mask(target, S):
-    """A state index or a bool mask [S] -> bool mask [S] (jnp)."""
+def _checkify(pred, msg, **fmt):
+    from jax.experimental import checkify
+
+    checkify.check(pred, msg, **fmt)
+
+
+def target_mask(target, S, checked=False):
+    """A state index or a bool mask [S] -> bool mask [S] (jnp).
+
+    Concrete values are checked; traced ones only with `checked` (checkify).
+    """
     if isinstance(target, bool):
         raise TypeError("target must be a state index or a bool mask [S]")
     if isinstance(target, numbers.Integral) or (
@@ -219,9 +290,15 @@ def target_mask(target, S):
                 f"dtype {target.dtype}"
             )
         if is_concrete(target):
-            t = int(target)
+            t = int(np.asarray(target))
             if not 0 <= t < S:
                 raise ValueError(f"target must be a state index in [0, {S}), got {t}")
+        elif checked:
+            _checkify(
+                (target >= 0) & (target < S),
+                f"target must be a state index in [0, {S}), got {{t}}",
+                t=target,
+            )
         return jnp.arange(S) == target
     t = device_array(target, "target")
     if t.shape != (S,) or t.dtype != jnp.bool_:
@@ -229,23 +306,47 @@ def target_mask(target, S):
             f"target must be a state index or a bool mask of shape ({S},), "
             f"got dtype {t.dtype} shape {t.shape}"
         )
-    if is_concrete(t) and not bool(np.asarray(t).any()):
-        raise ValueError("target mask must contain at least one state")
+    if is_concrete(t):
+        if not bool(np.asarray(t).any()):
+            raise ValueError("target mask must contain at least one state")
+    elif checked:
+        _checkify(t.any(), "target mask must contain at least one state")
     return t
 
 
-def policy(pi, S, A):
+def policy(pi, S, A, checked=False):
     """An int [S] deterministic policy; entries checked against [0, A) when
-    concrete."""
+    concrete (on the host, so also for arrays captured inside `jit`), and for
+    traced policies with `checked` (checkify)."""
     pi = device_array(pi, "policy")
     if pi.shape != (S,) or not jnp.issubdtype(pi.dtype, jnp.integer):
         raise ValueError(
             f"policy must be an int array of shape ({S},), got {pi.dtype} {pi.shape}"
         )
-    if is_concrete(pi) and S:
-        lo, hi = int(pi.min()), int(pi.max())
+    if not S:
+        return pi
+    if is_concrete(pi):
+        host = np.asarray(pi)
+        lo, hi = int(host.min()), int(host.max())
         if lo < 0 or hi >= A:
             raise ValueError(
                 f"policy entries must lie in [0, {A}), got range [{lo}, {hi}]"
             )
+    elif checked:
+        _checkify(
+            (pi.min() >= 0) & (pi.max() < A),
+            f"policy entries must lie in [0, {A}), got range [{{lo}}, {{hi}}]",
+            lo=pi.min(),
+            hi=pi.max(),
+        )
     return pi
+
+
+def values(v, S, name="values"):
+    """A real [S] array (shape and dtype only: values may be traced)."""
+    v = device_array(v, name)
+    if v.shape != (S,):
+        raise ValueError(f"{name} must have shape [S] = ({S},), got {v.shape}")
+    if v.dtype.kind not in "iuf":
+        raise TypeError(f"{name} must hold real numbers, got dtype {v.dtype}")
+    return v

@@ -138,13 +138,6 @@ class TabularMDP(NamedTuple):
         return cls.from_successors(order, prob, reward, terminal, gamma, dtype)
 
     @classmethod
-    def from_sparse(
-        cls, next_state, prob, reward, terminal=None, gamma=0.99, dtype=None
-    ) -> TabularMDP:
-        """Alias of `from_successors` (successor lists are the sparse form)."""
-        return cls.from_successors(next_state, prob, reward, terminal, gamma, dtype)
-
-    @classmethod
     def from_gymnasium(cls, env, gamma=0.99, *, dtype=None) -> TabularMDP:
         """From a Gymnasium env exposing the toy-text table `env.unwrapped.P`
         (FrozenLake, CliffWalking, Taxi). Needs the `gym` extra; terminal states
@@ -177,7 +170,8 @@ class TabularMDP(NamedTuple):
 def q_values(mdp: TabularMDP, values: jax.Array) -> jax.Array:
     """One Bellman backup of every pair: Q[s, a] = sum_k p (r + gamma V[s'_k]).
 
-    Terminal states get Q = 0.
+    Terminal states get Q = 0. Works under `jit`/`vmap` (shapes are checked,
+    values are not).
 
     Args:
       mdp: the model.
@@ -186,6 +180,12 @@ def q_values(mdp: TabularMDP, values: jax.Array) -> jax.Array:
     Returns:
       [S, A] action values.
     """
+    _checks.mdp(mdp)
+    values = _checks.values(values, mdp.num_states)
+    return _q_values(mdp, values)
+
+
+def _q_values(mdp, values):
     q = jnp.sum(mdp.prob * (mdp.reward + mdp.gamma * values[mdp.next_state]), -1)
     return jnp.where(mdp.terminal[:, None], 0.0, q)
 
@@ -210,29 +210,58 @@ def policy_chain(mdp: TabularMDP, policy: jax.Array):
     return take(mdp.next_state), take(mdp.prob), take(mdp.reward)
 
 
-def policy_evaluation(mdp: TabularMDP, policy, *, method: str = "auto") -> jax.Array:
+EVAL_METHODS = ("auto", "dense", "jacobi")
+
+
+def policy_evaluation(
+    mdp: TabularMDP, policy, *, method: str = "auto", checked: bool = False
+) -> jax.Array:
     """Exact value of a deterministic policy: V = r_pi + gamma P_pi V.
 
     Solved on the non-terminal states (terminal states have V = 0). With gamma = 1,
     states that do not reach a terminal state almost surely have a divergent
     return and get -inf (the library's tasks pay a cost per step).
 
+    Works inside `jit`: a policy captured from outside is checked on the host as
+    usual; a traced policy is not (out-of-range actions give unspecified values)
+    unless `checked=True` and the call runs under `jax.experimental.checkify`::
+
+        f = checkify.checkify(jax.jit(lambda pi: policy_evaluation(mdp, pi,
+                                                                   checked=True)))
+        err, v = f(pi); err.throw()
+
     Args:
       mdp: the model.
       policy: int [S] action of each state.
-      method: "auto" | "dense" | "iterative", as for `mfpt` ("auto": dense up to
-        `chain.EVAL_DENSE_MAX_STATES` states).
+      method: "auto" | "dense" (`jnp.linalg.solve`) | "jacobi" (fixed-point
+        iteration V <- r + gamma P V on the successor lists); "auto": dense up to
+        `chain.EVAL_DENSE_MAX_STATES` states. "iterative" is a deprecated alias
+        of "jacobi".
+      checked: add checkify checks of traced policy entries.
 
     Returns:
       [S] values.
     """
     _checks.mdp(mdp)
     S, A, _ = mdp.next_state.shape
-    _checks.choice(method, "method", ("auto", "dense", "iterative"))
-    policy = _checks.policy(policy, S, A)
+    if method == "iterative":
+        _deprecated_method("policy_evaluation", "iterative", "jacobi")
+        method = "jacobi"
+    _checks.choice(method, "method", EVAL_METHODS)
+    policy = _checks.policy(policy, S, A, checked=checked)
     if method == "auto":
-        method = "dense" if S <= chain.EVAL_DENSE_MAX_STATES else "iterative"
+        method = "dense" if S <= chain.EVAL_DENSE_MAX_STATES else "jacobi"
     return _policy_evaluation(mdp, policy, method=method)
+
+
+def _deprecated_method(where, old, new):
+    import warnings
+
+    warnings.warn(
+        f'{where}: method="{old}" is deprecated, use method="{new}"',
+        DeprecationWarning,
+        stacklevel=3,
+    )
 
 
 @functools.partial(jax.jit, static_argnames=("method",))

@@ -90,6 +90,7 @@ KAPPA = 2.0
 __all__ = [
     "KAPPA",
     "PrecisionWarning",
+    "X64Warning",
     "check_depth",
     "check_mdp",
     "depth_decay",
@@ -101,6 +102,14 @@ __all__ = [
 
 class PrecisionWarning(UserWarning):
     """The requested float dtype cannot resolve the optimal policy everywhere."""
+
+
+class X64Warning(PrecisionWarning):
+    """float64 was requested while JAX runs without x64: float32 is used.
+
+    Enable 64-bit floats with `JAX_ENABLE_X64=1` in the environment or
+    `jax.config.update("jax_enable_x64", True)` before creating arrays.
+    """
 
 
 def _eps(dtype) -> float:
@@ -151,7 +160,6 @@ def max_reliable_depth(
     slip=0.0,
     ndim=2,
     tol=None,
-    num_actions=None,
 ):
     """The deepest level (steps to the goal) whose greedy action the rule trusts.
 
@@ -162,13 +170,11 @@ def max_reliable_depth(
       slip: slip probability; ndim: 2 or 3 (move set, see `depth_decay`).
       tol: if given, also the limit of a solver stopped at sweep change `tol`
         (module docstring).
-      num_actions: unused; accepted for symmetry with the grid's parameters.
 
     Returns:
       An int >= 1, or `math.inf` where no depth is limited (c = 0 and gamma < 1
       up to underflow, or gamma = 1 beyond 2^53).
     """
-    del num_actions
     eps = _eps(dtype)
     g = float(gamma)
     R, c, p = float(goal_reward), float(step_reward), float(slip)

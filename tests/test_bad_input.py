@@ -242,7 +242,7 @@ def test_wrong_types_in_models_are_type_errors():
         mj.TabularMDP.from_dense(P, np.full((3, 2), "a"))
     with pytest.raises(TypeError, match="terminal must be a boolean mask"):
         mj.TabularMDP.from_dense(P, R, terminal=np.array([0, 2, 0]))
-    with pytest.raises(TypeError, match="dtype must be a floating dtype"):
+    with pytest.raises(TypeError, match="dtype must be one of float32, float64"):
         mj.TabularMDP.from_dense(P, R, dtype=jnp.int32)
 
 
@@ -372,3 +372,82 @@ def test_policy_evaluation_rejects_bad_policies_and_methods(mdp):
         mj.policy_evaluation(mdp, jnp.full(8, -1, jnp.int32))
     with pytest.raises(ValueError, match="method must be one of"):
         mj.policy_evaluation(mdp, jnp.zeros(8, jnp.int32), method="lu")
+
+
+# ----------------------------------------------------------------------------------
+# dtypes and counters
+
+
+@pytest.mark.parametrize("dtype", ["float16", jnp.bfloat16, np.int32, "complex64", "x"])
+def test_unsupported_dtypes_are_type_errors_naming_the_supported_ones(env, dtype):
+    P = np.ones((2, 1, 2)) / 2
+    for build in (
+        lambda: mj.TabularMDP.from_dense(P, np.zeros((2, 1)), dtype=dtype),
+        lambda: mj.TabularMDP.from_successors(
+            np.zeros((2, 1, 1), int), np.ones((2, 1, 1)), np.zeros((2, 1)), dtype=dtype
+        ),
+        lambda: env.to_mdp(dtype=dtype),
+    ):
+        with pytest.raises(TypeError, match="dtype must be one of float32, float64"):
+            build()
+
+
+def test_a_float16_model_without_a_dtype_is_built_in_the_default_float():
+    P = np.ones((2, 1, 2), np.float16) / 2
+    mdp = mj.TabularMDP.from_dense(P, np.zeros((2, 1), np.float16))
+    assert mdp.dtype == jnp.zeros(()).dtype
+
+
+def test_float64_without_x64_warns_how_to_enable_it():
+    import subprocess
+    import sys
+
+    code = (
+        "import warnings, numpy as np, mfpt_jax as mj\n"
+        "from mfpt_jax.precision import X64Warning\n"
+        "with warnings.catch_warnings(record=True) as w:\n"
+        "    warnings.simplefilter('always')\n"
+        "    m = mj.TabularMDP.from_dense(np.ones((2, 1, 2)) / 2, np.zeros((2, 1)),"
+        " dtype='float64')\n"
+        "    g = mj.GridWorld.from_ascii('SG').to_mdp(dtype=np.float64)\n"
+        "print(m.dtype, g.dtype, sum(issubclass(x.category, X64Warning) for x in w),"
+        " str([x.message for x in w if issubclass(x.category, X64Warning)][0]))\n"
+    )
+    env = {**__import__("os").environ, "JAX_ENABLE_X64": "0"}
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env
+    )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.startswith("float32 float32 2 ")
+    assert "JAX_ENABLE_X64=1" in out.stdout and "jax_enable_x64" in out.stdout
+
+
+@pytest.mark.parametrize(
+    "x,err",
+    [(2**31, ValueError), (-1, ValueError), (1.0, TypeError), (True, TypeError)],
+)
+def test_iteration_counts_beyond_int32_are_rejected(x, err):
+    from mfpt_jax import _checks
+
+    with pytest.raises(err, match="max_iterations"):
+        _checks.max_iterations(x)
+    assert _checks.max_iterations(2**31 - 1) == 2**31 - 1
+
+
+def test_mfpt_and_policy_evaluation_take_the_new_method_names(mdp, monkeypatch):
+    seen = []
+    monkeypatch.setattr(mfpt_module, "_mfpt", lambda *a, **k: seen.append(k["method"]))
+    monkeypatch.setattr(
+        mdp_module, "_policy_evaluation", lambda *a, **k: seen.append(k["method"])
+    )
+    pi = np.zeros(mdp.num_states, np.int32)
+    mj.mfpt(mdp, pi, 7, method="block_gs")
+    mj.mfpt(mdp, pi, 7, method="jacobi")
+    mj.policy_evaluation(mdp, pi, method="jacobi")
+    with pytest.warns(DeprecationWarning, match='use method="block_gs"'):
+        mj.mfpt(mdp, pi, 7, method="iterative")
+    with pytest.warns(DeprecationWarning, match='use method="jacobi"'):
+        mj.policy_evaluation(mdp, pi, method="iterative")
+    assert seen == ["block_gs", "jacobi", "jacobi", "block_gs", "jacobi"]
+    with pytest.raises(ValueError, match="method must be one of"):
+        mj.policy_evaluation(mdp, pi, method="block_gs")

@@ -414,7 +414,9 @@ def _table():
     st.one_of(weird_scalars, weird_values, st.sampled_from([[], {}, [(1.0,)], "x"])),
 )
 def test_transition_tables_with_one_bad_field_get_errors_or_a_finite_model(path, value):
-    gym_mod = pytest.importorskip("mfpt_jax.envs.gymnasium")
+    pytest.importorskip("gymnasium")  # the optional extra; our adapter must import
+    from mfpt_jax.envs import gymnasium as gym_mod
+
     P = _table()
     if len(path) == 4:  # a field of an outcome tuple
         s, a, i, f = path
@@ -575,7 +577,8 @@ print(json.dumps(out))
 
 
 def test_learners_take_a_terminal_set_and_reproduce_across_processes_and_vmap():
-    pytest.importorskip("mfpt_jax.agents")
+    import mfpt_jax.agents  # noqa: F401  (a broken learner package fails here)
+
     # One seed at a time in another process; both seeds vmapped here: the same
     # keys must give bitwise the same Q.
     proc = subprocess.Popen(  # runs while this process computes its own

@@ -221,7 +221,7 @@ def test_auto_picks_the_iterative_method_above_the_dense_limit(monkeypatch):
     mj.mfpt(mdp, zeros_policy(12), 0)
     monkeypatch.setattr(mfpt_module.chain, "DENSE_MAX_STATES", 11)
     mj.mfpt(mdp, zeros_policy(12), 0)
-    assert calls == ["dense", "iterative"]
+    assert calls == ["dense", "block_gs"]
 
 
 # ----------------------------------------------------------------------------------

@@ -111,10 +111,11 @@ def test_precision_grows_with_gamma_and_shrinks_with_slip_and_fewer_bits():
     assert f(1.0, dtype="float32") > 10**6  # undiscounted: offset grows linearly
 
 
-def test_float16_models_of_modest_depth_warn():
-    world = strip(80)
-    _, warned = to_mdp(world, 0.9, jnp.float16)
-    assert warned and "float16" in str(warned[0].message)
+def test_float16_models_are_refused_naming_the_supported_dtypes():
+    # the rule gives float16 only ~60 levels at gamma 0.9: not for planning
+    assert precision.max_reliable_depth(0.9, dtype="float16") < 80
+    with pytest.raises(TypeError, match="float32, float64"):
+        strip(80).to_mdp(gamma=0.9, dtype=jnp.float16)
 
 
 def _bfs_depths(world):

@@ -279,7 +279,12 @@ class GridWorldEnv(gymnasium.Env):
     (`Discrete(9)` in 2D, `Discrete(7)` in 3D, see `GridWorld.action_names`). An
     episode starts at `world.start` (or a uniformly random non-goal state with
     `random_start=True`, or `reset(options={"state": s})`) and terminates on
-    entering the goal; truncate it with `gymnasium.wrappers.TimeLimit`. Each step
+    entering the goal; truncate it with `gymnasium.wrappers.TimeLimit`. As in
+    Gymnasium's own environments, `step` after the episode terminated is a
+    mistake: the first such call warns (`gymnasium.logger.warn`, a UserWarning
+    telling to call `reset()`), and every such call leaves the agent on the goal
+    (absorbing, like a terminal state of `world.to_mdp()`) with reward 0 and
+    `terminated=True`. Each step
     executes the chosen action with probability 1 - slip and a uniformly random
     action otherwise, drawn from `self.np_random`: the dynamics of
     `world.to_mdp()`.
@@ -323,6 +328,7 @@ class GridWorldEnv(gymnasium.Env):
         self.observation_space = spaces.Discrete(world.num_states)
         self.action_space = spaces.Discrete(world.num_actions)
         self._state = world.start
+        self._steps_after_end = None  # None while the episode runs
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
@@ -339,6 +345,7 @@ class GridWorldEnv(gymnasium.Env):
             self._state = s + (s >= self.world.goal)  # uniform over non-goal states
         else:
             self._state = self.world.start
+        self._steps_after_end = 0 if self._state == self.world.goal else None
         return self._state, {}
 
     def step(self, action):
@@ -346,13 +353,25 @@ class GridWorldEnv(gymnasium.Env):
             raise ValueError(
                 f"action must lie in [0, {self.action_space.n}), got {action!r}"
             )
-        a = int(action)
         w = self.world
+        if self._steps_after_end is not None:
+            if self._steps_after_end == 0:
+                gymnasium.logger.warn(
+                    "You are calling 'step()' even though this environment has "
+                    "already returned terminated = True. You should always call "
+                    "'reset()' once you receive 'terminated = True': the agent "
+                    "stays on the goal with reward 0."
+                )
+            self._steps_after_end += 1
+            return self._state, 0.0, True, False, {}
+        a = int(action)
         if w.slip > 0 and self.np_random.random() < w.slip:
             a = int(self.np_random.integers(self.action_space.n))
         self._state = int(self._succ[self._state, a])
         terminated = self._state == w.goal
         reward = w.goal_reward if terminated else w.step_reward
+        if terminated:
+            self._steps_after_end = 0
         return self._state, float(reward), bool(terminated), False, {}
 
     def render(self):

@@ -99,6 +99,11 @@ def model_info(mdp: TabularMDP):
     """
     if not _checks.is_concrete(*mdp):
         return GENERAL, None
+    with jax.ensure_compile_time_eval():  # also for a model captured inside jit
+        return _cached_info(mdp)
+
+
+def _cached_info(mdp: TabularMDP):
     arrays = (mdp.next_state, mdp.prob, mdp.reward)
     if not all(isinstance(a, jax.Array) for a in arrays):  # mutable: no cache
         return _model_info(mdp)

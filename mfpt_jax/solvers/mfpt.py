@@ -15,7 +15,7 @@ Methods (accuracy per dtype; S states, K successors per state):
     O(S^3) time; exact up to rounding: relative error ~ cond * eps, in practice
     ~1e-12 (float64) and ~1e-4..1e-3 (float32) on grid chains whose MFPTs reach
     10^3..10^4. `auto` picks it for S <= `chain.DENSE_MAX_STATES`.
-  * "iterative": block Gauss-Seidel on the successor lists (`chain.solve_ordered`),
+  * "block_gs": block Gauss-Seidel on the successor lists (`chain.solve_ordered`),
     in the order of the path lengths that the reachability analysis returns, so
     under a goal-directed policy most successors are updated before the states
     that read them. O(S K) memory and work per sweep, never an S x S array.
@@ -31,12 +31,25 @@ Methods (accuracy per dtype; S states, K successors per state):
     above `chain.DENSE_MAX_STATES`.
   * "jacobi": plain fixed-point iteration x <- 1 + P x (`chain.solve_iterative`),
     stopping at relative change `tol` (change / max(1, max mu)) or `max_iters`;
-    kept as a reference, typically 5x more sweeps than "iterative".
+    kept as a reference, typically 5x more sweeps than "block_gs".
+"iterative" is a deprecated alias of "block_gs" (DeprecationWarning).
 Reachability (the exact inf pattern) is graph analysis, exact for every method
 (`chain.almost_sure_levels`: pointer doubling along the most probable successor,
 then BFS steps, until closed).
 Terminal states of the MDP that are not targets are absorbing in the chain, so
 they (and states that can be trapped in them) get inf.
+
+Under `jit`. `mfpt` can be called inside a jitted function. A policy or target
+captured from outside is checked on the host as usual; traced ones are checked
+for shape and dtype only, so an out-of-range traced action gives unspecified
+values (NaN, inf or garbage) rather than an error. With `checked=True`, traced
+values are checked by `jax.experimental.checkify`; run the call under
+`checkify.checkify` and throw its error::
+
+    from jax.experimental import checkify
+    f = checkify.checkify(jax.jit(lambda pi: mfpt(mdp, pi, goal, checked=True)))
+    err, mu = f(pi)
+    err.throw()   # JaxRuntimeError: policy entries must lie in [0, A), got ...
 """
 
 from __future__ import annotations
@@ -49,7 +62,9 @@ import jax.numpy as jnp
 from mfpt_jax import _checks, chain
 from mfpt_jax.mdp import TabularMDP, policy_chain
 
-METHODS = ("auto", "dense", "iterative", "jacobi")
+# "iterative": deprecated alias of "block_gs" (still accepted, and what
+# `AgentConfig.mfpt_method` spells it until it is renamed there).
+METHODS = ("auto", "dense", "block_gs", "jacobi", "iterative")
 
 
 def _default_tol(dtype):
@@ -83,7 +98,7 @@ def _mfpt(mdp, policy, target, tol, *, method, max_iters):
         mu, _, _ = chain.solve_iterative(
             nxt, prob, ones, active, 1.0, tol=tol, max_iters=max_iters
         )
-    else:
+    else:  # "block_gs" (or its old name "iterative")
         mu, _, _ = chain.solve_ordered(
             nxt, prob, ones, active, 1.0, level, tol=tol, max_iters=max_iters
         )
@@ -99,6 +114,7 @@ def mfpt(
     method: str = "auto",
     tol: float | None = None,
     max_iters: int = 1_000_000,
+    checked: bool = False,
 ) -> jax.Array:
     """Mean first passage times into `target` under a deterministic policy.
 
@@ -106,9 +122,12 @@ def mfpt(
       mdp: the model.
       policy: int [S] action of each state.
       target: a state index, or a bool mask [S] of target states.
-      method: "auto" | "dense" | "iterative" | "jacobi" (see the module docstring).
+      method: "auto" | "dense" | "block_gs" | "jacobi" (see the module docstring;
+        "iterative" is a deprecated alias of "block_gs").
       tol: relative tolerance of the iterative methods.
       max_iters: sweep cap of the iterative methods.
+      checked: add checkify checks of traced policy and target values (see the
+        module docstring, "Under jit").
 
     Returns:
       mu [S]: 0 on the target, inf where it is reached with probability < 1.
@@ -116,14 +135,23 @@ def mfpt(
     _checks.mdp(mdp)
     S, A, _ = mdp.next_state.shape
     _checks.choice(method, "method", METHODS)
-    policy = _checks.policy(policy, S, A)
-    target = _checks.target_mask(target, S)
+    if method == "iterative":
+        import warnings
+
+        warnings.warn(
+            'mfpt: method="iterative" is deprecated, use method="block_gs"',
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        method = "block_gs"
+    policy = _checks.policy(policy, S, A, checked=checked)
+    target = _checks.target_mask(target, S, checked=checked)
     max_iters = _checks.positive_int(max_iters, "max_iters")
     if tol is None:
         tol = _default_tol(mdp.dtype)
     tol = _checks.positive_float(tol, "tol")
     if method == "auto":
-        method = "dense" if S <= chain.DENSE_MAX_STATES else "iterative"
+        method = "dense" if S <= chain.DENSE_MAX_STATES else "block_gs"
     return _mfpt(mdp, policy, target, tol, method=method, max_iters=max_iters)
 
 

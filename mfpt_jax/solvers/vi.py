@@ -50,7 +50,7 @@ def _init_values(mdp, v0):
         raise ValueError(f"v0 must have shape ({mdp.num_states},), got {v0.shape}")
     if v0.dtype.kind not in "iuf":
         raise TypeError(f"v0 must hold real numbers, got dtype {v0.dtype}")
-    if _checks.is_concrete(v0) and not bool(jnp.isfinite(v0).all()):
+    if _checks.is_concrete(v0) and not _checks.all_finite(v0):
         raise ValueError("v0 must be finite (found NaN or inf)")
     v0 = v0.astype(mdp.dtype)
     return jnp.where(mdp.terminal, 0, v0)
@@ -165,7 +165,8 @@ def _check_order(order, S):
             f"{order.dtype} {order.shape}"
         )
     if _checks.is_concrete(order) and order.size:
-        if order.min() < 0 or order.max() >= S:
+        lo, hi = _checks.host_range(order)
+        if lo < 0 or hi >= S:
             raise ValueError(f"order entries must lie in [0, {S})")
     return order
 
