@@ -3,8 +3,6 @@ read-only files load, concurrent sweeps split the work, keys cover dtype/version
 
 from __future__ import annotations
 
-import builtins
-import errno
 import json
 import os
 import signal
@@ -15,6 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
+from readonly import read_only_fixture  # noqa: F401  (the read_only fixture)
 from standin_learner import make_fns
 
 from mfpt_jax import cli
@@ -97,39 +96,6 @@ def test_the_cli_reports_a_foreign_results_file_in_one_line_with_exit_2(
     assert len(err.splitlines()) == 1 and "line 1" in err and "Traceback" not in err
 
 
-@pytest.fixture
-def read_only(monkeypatch):
-    """Makes a folder read-only for this process: chmod, and (since root ignores
-    modes) every open of a path inside it for writing fails as on a read-only
-    filesystem."""
-
-    def apply(folder: Path):
-        folder = os.path.realpath(folder)
-        inside = lambda p: os.path.realpath(os.fspath(p)).startswith(folder + os.sep)  # noqa: E731
-        write_flags = os.O_WRONLY | os.O_RDWR | os.O_CREAT | os.O_APPEND | os.O_TRUNC
-        real_open, real_builtin = os.open, builtins.open
-
-        def os_open(p, flags, *a, **k):
-            if flags & write_flags and inside(p):
-                raise OSError(errno.EROFS, "Read-only file system", os.fspath(p))
-            return real_open(p, flags, *a, **k)
-
-        def builtin_open(p, mode="r", *a, **k):
-            if isinstance(p, str | os.PathLike) and set(mode) & set("wax+"):
-                if inside(p):
-                    raise OSError(errno.EROFS, "Read-only file system", os.fspath(p))
-            return real_builtin(p, mode, *a, **k)
-
-        for f in os.listdir(folder):
-            os.chmod(os.path.join(folder, f), 0o444)
-        os.chmod(folder, 0o555)
-        monkeypatch.setattr(os, "open", os_open)
-        monkeypatch.setattr(builtins, "open", builtin_open)
-        return folder
-
-    yield apply
-
-
 def test_a_results_file_in_a_read_only_folder_loads_and_plots(
     tmp_path, read_only, capsys
 ):
@@ -146,19 +112,16 @@ def test_a_results_file_in_a_read_only_folder_loads_and_plots(
         f.write(b'{"key": "x", "se')
     before = (data / "r.jsonl").read_bytes()
     read_only(data)
-    try:
-        with pytest.warns(ex.ResultsWarning):
-            assert len(ex.ResultsFile(data / "r.jsonl").load()) == 8
-        out = tmp_path / "plots"
-        with pytest.warns(ex.ResultsWarning):
-            assert cli.main(["plot", str(data / "r.jsonl"), "--out", str(out)]) == 0
-        assert (out / "summary.csv").exists()
-        with pytest.warns(ex.ResultsWarning):
-            assert cli.main(["summary", str(data / "r.jsonl"), "--format", "csv"]) == 0
-        assert "mfpt_q" in capsys.readouterr().out
-        assert (data / "r.jsonl").read_bytes() == before
-    finally:
-        os.chmod(data, 0o755)
+    with pytest.warns(ex.ResultsWarning):
+        assert len(ex.ResultsFile(data / "r.jsonl").load()) == 8
+    out = tmp_path / "plots"
+    with pytest.warns(ex.ResultsWarning):
+        assert cli.main(["plot", str(data / "r.jsonl"), "--out", str(out)]) == 0
+    assert (out / "summary.csv").exists()
+    with pytest.warns(ex.ResultsWarning):
+        assert cli.main(["summary", str(data / "r.jsonl"), "--format", "csv"]) == 0
+    assert "mfpt_q" in capsys.readouterr().out
+    assert (data / "r.jsonl").read_bytes() == before
 
 
 # -- what the key covers ----------------------------------------------------------
@@ -179,7 +142,8 @@ def test_cell_keys_change_with_dtype_and_library_version(monkeypatch):
 _RUN = textwrap.dedent("""
     import json, os, sys, time
     sys.path.insert(0, {tests!r})
-    from standin_learner import make_fns
+    from readonly import read_only_fixture  # noqa: F401  (the read_only fixture)
+from standin_learner import make_fns
     from mfpt_jax import experiments as ex
     path, log, go, sleep, n = sys.argv[1:6]
     open(go + "." + str(os.getpid()), "w").close()   # ready

@@ -1,0 +1,379 @@
+"""The subcommands of `mfpt-jax` (see `mfpt_jax.cli`, which parses the flags)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import shutil
+import sys
+import time
+
+from mfpt_jax import _cliargs as _args
+from mfpt_jax._cliargs import ALGORITHMS, UsageError
+from mfpt_jax.experiments import tables
+
+
+def _spec(args, size=None):
+    from mfpt_jax import experiments as ex
+
+    size = size or args.size
+    common = {"slip": args.slip, "gamma": args.gamma}
+    if getattr(args, "blocks", False):
+        start = ex.WALLS_3D["start"] if len(size) == 3 else None
+        return ex.box_world(size, start=start, **common)
+    return ex.random_grid(size, args.density, args.map_seed, **common)
+
+
+def default_budget(num_states: int, algorithm: str) -> tuple[int, int]:
+    """(max_iterations, eval_every): see `experiments.paper.default_budget`."""
+    from mfpt_jax.experiments.paper import default_budget as budget
+
+    return budget(num_states, algorithm)
+
+
+def _budget(args, num_states, algorithm):
+    max_it, every = default_budget(num_states, algorithm)
+    return (args.max_iterations or max_it, args.eval_every or every)
+
+
+def format_table(summary, by=("algorithm",)) -> str:
+    """Plain-text table of medians [95 % interval] per group."""
+    return tables.text(summary, by)
+
+
+def _write_text(path, text):
+    with open(path, "w", newline="") as f:
+        f.write(text)
+
+
+def _use_dtype(args) -> None:
+    """--dtype float64 turns on x64 before JAX computes anything."""
+    if getattr(args, "dtype", None) == "float64":
+        import jax
+
+        jax.config.update("jax_enable_x64", True)
+
+
+def _plots(rows, out, title=""):
+    """Writes the standard figures of a results file; returns their paths."""
+    from mfpt_jax import experiments as ex
+    from mfpt_jax import plotting as pl
+
+    paths = []
+    summary = ex.summarize(rows)
+    sizes = sorted({s["num_states"] for s in summary})
+    if len(sizes) > 1:
+        paths.append(
+            pl.save(
+                pl.scaling_panels(summary, suptitle=title),
+                os.path.join(out, "scaling.png"),
+            )
+        )
+    largest = [s for s in summary if s["num_states"] == sizes[-1]]
+    order = {a: i for i, a in enumerate(ALGORITHMS)}
+    largest.sort(key=lambda s: order.get(s["algorithm"], 99))
+    for metric, name in (
+        ("iterations_to_optimal", "iterations.png"),
+        ("trials", "trials.png"),
+        ("compute_time_s", "compute.png"),
+    ):
+        if all(s.get(metric) == s.get(metric) for s in largest):  # no NaN
+            paths.append(
+                pl.save(
+                    pl.bars(largest, metric, title=f"{title} ({sizes[-1]} states)"),
+                    os.path.join(out, name),
+                )
+            )
+    big = [r for r in rows if r["num_states"] == sizes[-1]]
+    paths.append(pl.save(pl.curves(big), os.path.join(out, "curves.png")))
+    return paths
+
+
+def cmd_demo(args) -> int:
+    from mfpt_jax import experiments as ex
+
+    t0 = time.perf_counter()
+    _args.output_dir(args.out, "--out")
+    os.makedirs(args.out, exist_ok=True)
+    spec = ex.box_world(args.size, slip=args.slip)
+    env = ex.make_env(spec)
+    print(
+        f"demo: {args.size}x{args.size} block world ({env.num_states} states, "
+        f"{env.num_actions} actions), {len(args.algorithms)} algorithms x "
+        f"{args.seeds} seeds -> {args.out}",
+        flush=True,
+    )
+    cells = ex.grid(
+        args.algorithms,
+        [spec],
+        range(args.seeds),
+        max_iterations=lambda e, a: default_budget(env.num_states, a)[0],
+        eval_every=lambda e, a: default_budget(env.num_states, a)[1],
+    )
+    results = os.path.join(args.out, "results.jsonl")
+    rows = ex.run_sweep(cells, results, progress=not args.quiet)
+    summary = ex.summarize(rows, by=("algorithm",))
+    order = {a: i for i, a in enumerate(ALGORITHMS)}
+    summary.sort(key=lambda s: order.get(s["algorithm"], 99))
+    print()
+    print(format_table(summary))
+    _write_text(os.path.join(args.out, "summary.csv"), tables.csv_text(summary))
+    paths = _plots(rows, args.out, title=f"{args.size}x{args.size} block world")
+    paths += _demo_maps(env, spec, rows, args.out)
+    print("\nwrote", results, "and", ", ".join(paths))
+    print(f"demo finished in {time.perf_counter() - t0:.0f} s")
+    return 0
+
+
+def _demo_maps(env, spec, rows, out):
+    """Landscape and policy of one MFPT-Q agent after training."""
+    import jax
+    import numpy as np
+
+    import mfpt_jax as mj
+    from mfpt_jax import agents
+    from mfpt_jax import experiments as ex
+    from mfpt_jax import plotting as pl
+
+    mdp = env.to_mdp(gamma=spec["gamma"])
+    r = next((r for r in rows if r["algorithm"] == "mfpt_q"), rows[0])
+    cfg = agents.AgentConfig(algorithm=r["algorithm"], **r["agent"])
+    res = agents.train(
+        jax.random.PRNGKey(r["seed"]),
+        mdp,
+        cfg,
+        start=env.start,
+        target=env.goal,
+        max_iterations=max(r["iterations_to_optimal"], 1),
+        eval_every=None,
+    )
+    policy = np.asarray(jax.numpy.argmax(res.q, axis=-1))
+    mu = np.asarray(mj.mfpt(mdp, policy, env.goal))
+    path = ex.rollout(mdp, policy, env.start, seed=0, max_steps=10 * env.num_states)
+    return [
+        pl.save(
+            pl.landscape(
+                env,
+                mu,
+                title=f"MFPT of the learned greedy policy "
+                f"({pl.NAMES.get(r['algorithm'])}, seed {r['seed']})",
+            ),
+            os.path.join(out, "landscape.png"),
+        ),
+        pl.save(
+            pl.policy_arrows(
+                env, policy, path, title="greedy policy and a sampled trajectory"
+            ),
+            os.path.join(out, "policy.png"),
+        ),
+    ]
+
+
+def cmd_train(args) -> int:
+    import jax
+    import numpy as np
+
+    import mfpt_jax as mj
+    from mfpt_jax import agents
+    from mfpt_jax import experiments as ex
+
+    to_stdout = args.json == "-"
+    if args.json and not to_stdout:
+        _args.output_file(args.json, "--json")
+    if args.map:
+        _args.input_file(args.map, "--map")
+    cfg = _args.agent_config(args.algorithm, _args.agent_overrides(args))
+    say = (lambda *a: print(*a, file=sys.stderr, flush=True)) if to_stdout else print
+    _use_dtype(args)
+    if args.map:
+        with open(args.map) as f:
+            env = mj.GridWorld.from_ascii(f.read(), slip=args.slip)
+        spec_label = args.map
+    else:
+        spec = _spec(args)
+        env = ex.make_env(spec)
+        spec_label = ex.describe(spec)
+    mdp = env.to_mdp(gamma=args.gamma, dtype=args.dtype)
+    max_it, every = _budget(args, env.num_states, args.algorithm)
+    seeds = range(args.seed, args.seed + args.seeds)
+    keys = jax.numpy.stack([jax.random.PRNGKey(s) for s in seeds])
+    say(
+        f"train: {args.algorithm} on {spec_label} ({env.num_states} states), "
+        f"{args.seeds} seeds, up to {max_it:,} iterations"
+    )
+    t0 = time.perf_counter()
+    res = jax.block_until_ready(
+        agents.train_batch(
+            keys,
+            mdp,
+            cfg,
+            start=env.start,
+            target=env.goal,
+            max_iterations=max_it,
+            eval_every=every,
+        )
+    )
+    wall = time.perf_counter() - t0
+    out = []
+    for i, s in enumerate(seeds):
+        row = {
+            "seed": s,
+            "converged": bool(res.converged[i]),
+            "iterations_to_optimal": int(res.iterations_to_optimal[i]),
+            "trials": int(res.trials[i]),
+            "backups": int(res.backups[i]),
+        }
+        if args.timing_repeats:
+            row["compute_time_s"] = agents.time_train(
+                keys[i],
+                mdp,
+                cfg,
+                iterations=max(row["iterations_to_optimal"], 1),
+                start=env.start,
+                target=env.goal,
+                repeats=args.timing_repeats,
+            )
+        out.append(row)
+        say("  " + "  ".join(f"{k}={v}" for k, v in row.items()))
+    its = np.array([r["iterations_to_optimal"] for r in out])
+    say(
+        f"median iterations to optimal {np.median(its):,.0f}; "
+        f"{sum(r['converged'] for r in out)}/{args.seeds} converged; "
+        f"wall {wall:.1f} s (compile and evaluation included)"
+    )
+    if args.json:
+        record = {
+            "env": spec_label,
+            "algorithm": args.algorithm,
+            "agent_config": {
+                f.name: v if isinstance(v, int | float | str | bool) else repr(v)
+                for f in dataclasses.fields(cfg)
+                for v in [getattr(cfg, f.name)]
+            },
+            "max_iterations": max_it,
+            "eval_every": every,
+            "timing_repeats": args.timing_repeats,
+            "dtype": str(mdp.dtype),
+            "devices": jax.device_count(),
+            "mfpt_jax_version": mj.__version__,
+            "jax_version": jax.__version__,
+            "runs": out,
+        }
+        if to_stdout:
+            json.dump(record, sys.stdout, indent=1)
+            print()
+        else:
+            with open(args.json, "w") as f:
+                json.dump(record, f, indent=1)
+            say("wrote", args.json)
+    return 0
+
+
+def _sweep_cells(args):
+    """(cells, results path, copy of the sweep file or None)."""
+    from mfpt_jax import experiments as ex
+
+    agent = _args.agent_overrides(args)
+    if args.config:
+        from mfpt_jax.experiments import sweepfile
+
+        _args.input_file(args.config, "--config")
+        sf = sweepfile.load(
+            args.config, budget=lambda S, a: _budget(args, S, a), agent=agent
+        )
+        results = next(
+            r
+            for r in (args.results, sf.results, os.path.join("results", "sweep.jsonl"))
+            if r is not None
+        )
+        return sf.cells, results, sf
+    if not args.sizes:
+        raise UsageError("sweep needs --sizes or --config")
+    for a in args.algorithms:
+        _args.agent_config(a, agent)
+    cells = []
+    for size in args.sizes:
+        spec = _spec(args, size)
+        S = ex.make_env(spec).num_states
+        cells += ex.grid(
+            args.algorithms,
+            [spec],
+            range(args.seeds),
+            max_iterations=lambda e, a, S=S: _budget(args, S, a)[0],
+            eval_every=lambda e, a, S=S: _budget(args, S, a)[1],
+            agent=agent,
+            timing_repeats=args.timing_repeats,
+            dtype=args.dtype,
+        )
+    if args.results is None:
+        return cells, os.path.join("results", "sweep.jsonl"), None
+    return cells, args.results, None
+
+
+def cmd_sweep(args) -> int:
+    import hashlib
+
+    from mfpt_jax import experiments as ex
+
+    _use_dtype(args)
+    cells, results, sf = _sweep_cells(args)
+    _args.output_file(results, "--results", make_parents=True)
+    if sf is not None:  # the sweep file goes next to the results
+        os.makedirs(os.path.dirname(os.path.abspath(results)), exist_ok=True)
+        digest = hashlib.sha256(sf.text).hexdigest()[:8]
+        copy = f"{results}.sweep-{digest}.toml"
+        shutil.copyfile(args.config, copy)
+    n_worlds = len({json.dumps(c.env, sort_keys=True) for c in cells})
+    print(
+        f"sweep: {len(cells)} cells ({n_worlds} worlds), "
+        f"{len(cells[0].seeds)} seeds each -> {results}"
+        + (f" (sweep file copied to {copy})" if sf is not None else ""),
+        flush=True,
+    )
+    rows = ex.run_sweep(cells, results, progress=not args.quiet)
+    print()
+    print(format_table(ex.summarize(rows), by=("algorithm", "num_states")))
+    return 0
+
+
+def _load_rows(path):
+    from mfpt_jax import experiments as ex
+
+    _args.input_file(path, "results")
+    return ex.ResultsFile(path).load()
+
+
+def cmd_plot(args) -> int:
+    from mfpt_jax import experiments as ex
+
+    _args.output_dir(args.out, "--out")
+    rows = _load_rows(args.results)
+    if not rows:
+        print(f"plot: no rows in {args.results}", file=sys.stderr)
+        return 1
+    os.makedirs(args.out, exist_ok=True)
+    summary = ex.summarize(rows)
+    _write_text(os.path.join(args.out, "summary.csv"), tables.csv_text(summary))
+    print(format_table(summary, by=("algorithm", "num_states")))
+    paths = _plots(rows, args.out, title=args.title)
+    print("wrote", ", ".join(paths), "and", os.path.join(args.out, "summary.csv"))
+    return 0
+
+
+def cmd_summary(args) -> int:
+    from mfpt_jax import experiments as ex
+
+    rows = _load_rows(args.results)
+    if not rows:
+        print(f"summary: no rows in {args.results}", file=sys.stderr)
+        return 1
+    by = tuple(b.strip() for b in args.by.split(",") if b.strip())
+    if not by:
+        raise UsageError(f"--by must name at least one field, got {args.by!r}")
+    summary = ex.summarize(rows, by=by)
+    print(tables.render(summary, args.format, by))
+    return 0
+
+
+# -- parser --------------------------------------------------------------------
