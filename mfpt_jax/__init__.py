@@ -19,7 +19,7 @@ from mfpt_jax.mdp import (
     policy_evaluation,
     q_values,
 )
-from mfpt_jax.precision import PrecisionWarning
+from mfpt_jax.precision import PrecisionWarning, X64Warning
 from mfpt_jax.solvers.mfpt import mfpt, mfpt_order
 from mfpt_jax.solvers.vi import (
     Solution,
@@ -70,4 +70,5 @@ __all__ = [
     "train",
     "train_batch",
     "value_iteration",
+    "X64Warning",
 ]

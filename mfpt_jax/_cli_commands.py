@@ -318,6 +318,12 @@ def cmd_sweep(args) -> int:
 
     _use_dtype(args)
     cells, results, sf = _sweep_cells(args)
+    if args.dtype is not None:
+        cells = [dataclasses.replace(c, dtype=args.dtype) for c in cells]
+    if any(c.dtype == "float64" for c in cells):  # a sweep file may ask for it
+        import jax
+
+        jax.config.update("jax_enable_x64", True)
     _args.output_file(results, "--results", make_parents=True)
     if sf is not None:  # the sweep file goes next to the results
         os.makedirs(os.path.dirname(os.path.abspath(results)), exist_ok=True)

@@ -137,7 +137,7 @@ def test_plot_reads_a_results_file_and_writes_figures_and_a_summary(tmp_path, ca
     }
     lines = (out / "summary.csv").read_text().splitlines()
     assert len(lines) == 1 + 2 * 2  # header + (algorithm x size)
-    assert cli.main(["plot", str(tmp_path / "missing.jsonl")]) == 1
+    assert cli.main(["plot", str(tmp_path / "missing.jsonl")]) == 2  # usage error
 
 
 def test_train_on_two_cpu_devices_gives_the_one_device_result(tmp_path):

@@ -223,6 +223,7 @@ def test_a_sweep_file_runs_worlds_by_algorithms_by_configs_by_seeds(
     assert combos == {(a, S, p) for a in ("q_learning", "mfpt_q") for S in (12, 16)
                       for p in (None, 3)}  # fmt: skip
     assert {r["env"]["slip"] for r in rows} == {0.0, 0.1}
+    assert {r["config_name"] for r in rows} == {"authors", "planning"}
     (copy,) = (tmp_path / "out").glob("r.jsonl.sweep-*.toml")
     assert copy.read_text() == SWEEP_TOML
     assert "[sweep]" not in capsys.readouterr().err  # --quiet

@@ -50,7 +50,7 @@ class Progress:
         tty = bool(getattr(self.stream, "isatty", lambda: False)())
         self._bar = None
         if self.enabled and (tty if bar is None else bar):
-            from tqdm.auto import tqdm
+            from tqdm import tqdm
 
             self._bar = tqdm(
                 total=self.total,

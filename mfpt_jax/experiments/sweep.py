@@ -65,6 +65,8 @@ class Cell:
       agent: other AgentConfig fields (JSON-like values only).
       timing_repeats: reruns per seed for the compute time (median); 0 skips it.
       dtype: float dtype of the model (None: JAX's default float).
+      name: a label (e.g. the config's name in a sweep file); recorded in the
+        rows as `config_name`, not part of the key.
     """
 
     algorithm: str
@@ -75,6 +77,7 @@ class Cell:
     agent: dict = dataclasses.field(default_factory=dict)
     timing_repeats: int = 1
     dtype: str | None = None
+    name: str | None = None
 
     def config(self) -> dict:
         """Everything that defines the cell's rows except the seed: its fields,
@@ -232,6 +235,7 @@ def run_cell(cell: Cell, done=frozenset(), *, fns=None) -> list[dict]:
                 "seed": int(s),
                 **config,
                 "label": cell.label(),
+                "config_name": cell.name,
                 "agent_config": _plain_fields(cfg),
                 "num_states": int(mdp.num_states),
                 "num_actions": int(mdp.num_actions),

@@ -19,7 +19,8 @@
 
     [[configs]]                          # AgentConfig fields (default: one
     name = "authors"                     #   config of AgentConfig's defaults);
-    plan_every = 100                     #   `name` is a label only
+    plan_every = 100                     #   `name` goes into the rows as
+                                         #   config_name, not into the key
     [[configs]]
     name = "sized"
     plan_every = 400
@@ -52,12 +53,11 @@ TOP = {
 
 @dataclasses.dataclass(frozen=True)
 class SweepFile:
-    """A parsed sweep file: its cells, the results path it names (or None), its
-    config names per cell key, and its text."""
+    """A parsed sweep file: its cells, the results path it names (or None), and
+    its text."""
 
     cells: list
     results: str | None
-    names: dict
     text: bytes
 
 
@@ -112,7 +112,7 @@ def load(path, *, budget=None, agent=None) -> SweepFile:
     if not worlds or not isinstance(worlds, list):
         raise ValueError(f"{path}: needs at least one [[worlds]] table")
     configs = doc.get("configs") or [{}]
-    cells, names = [], {}
+    cells = []
     for i, w in enumerate(worlds):
         where = f"{path}: [[worlds]] #{i + 1}"
         spec = _world(w, where)
@@ -140,7 +140,7 @@ def load(path, *, budget=None, agent=None) -> SweepFile:
                     agent=fields,
                     timing_repeats=int(doc.get("timing_repeats", 1)),
                     dtype=doc.get("dtype"),
+                    name=str(c.get("name", f"config{j + 1}")),
                 )
                 cells.append(cell)
-                names[cell.key] = c.get("name", f"config{j + 1}")
-    return SweepFile(cells, doc.get("results"), names, text)
+    return SweepFile(cells, doc.get("results"), text)
