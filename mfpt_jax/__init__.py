@@ -20,7 +20,7 @@ from mfpt_jax.mdp import (
     policy_evaluation,
     q_values,
 )
-from mfpt_jax.precision import PrecisionWarning
+from mfpt_jax.precision import PrecisionWarning, X64Warning
 from mfpt_jax.solvers.mfpt import mfpt, mfpt_order
 from mfpt_jax.solvers.optimal import optimal_policy
 from mfpt_jax.solvers.vi import (
@@ -74,4 +74,5 @@ __all__ = [
     "train",
     "train_batch",
     "value_iteration",
+    "X64Warning",
 ]
