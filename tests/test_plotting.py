@@ -7,6 +7,7 @@ import sys
 
 import numpy as np
 import pytest
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 import mfpt_jax as mj
@@ -144,3 +145,88 @@ def test_plots_reject_arrays_of_the_wrong_shape(env):
 def test_save_writes_a_png(tmp_path, env):
     path = pl.save(pl.world_2d(env), tmp_path / "sub" / "w.png")
     assert open(path, "rb").read(8) == b"\x89PNG\r\n\x1a\n"
+
+
+def test_landscape_colour_scale_adapts_to_a_small_world(env):
+    # MFPTs 0..S-1 (far below the paper's 600): the scale is their 99th percentile
+    mu = np.arange(env.num_states, dtype=float)
+    mu[1] = np.inf
+    finite = mu[np.isfinite(mu) & (mu > 0)]
+    fig = pl.landscape(env, mu)
+    heat = fig.axes[0].images[0]
+    assert heat.get_clim() == (0.0, pytest.approx(np.percentile(finite, 99)))
+    # the free cells take many distinct colours, not one flat one
+    colours = heat.cmap(heat.norm(np.ma.filled(heat.get_array(), np.nan)[env.free]))
+    assert len({tuple(np.round(c, 3)) for c in colours}) > env.num_states // 2
+    # an explicit vmax is kept
+    assert pl.landscape(env, mu, vmax=600).axes[0].images[0].get_clim() == (0, 600)
+
+
+def test_color_limit_takes_the_paper_clip_only_where_the_values_reach_it():
+    assert pl.color_limit(np.linspace(0, 3000, 101)) == 600.0
+    assert pl.color_limit(np.array([0.0, 1.0, 2.0, 4.0, np.inf])) == pytest.approx(
+        np.percentile([1.0, 2.0, 4.0], 99)
+    )
+    # several panels share one scale; nothing finite but the goal gives 1
+    assert pl.color_limit([np.array([0.0, np.inf]), np.array([5.0])]) == 5.0
+    assert pl.color_limit(np.array([0.0, np.inf, np.inf])) == 1.0
+    with pytest.raises(ValueError, match="percentile"):
+        pl.color_limit(np.ones(3), percentile=0)
+
+
+def test_landscape_rejects_a_vmax_that_is_not_auto_or_positive(env):
+    for bad in ("max", 0.0, -1.0, True):
+        with pytest.raises(ValueError, match="vmax"):
+            pl.landscape(env, np.zeros(env.num_states), vmax=bad)
+
+
+def test_figures_render_as_png_in_a_notebook(env):
+    fig = pl.world_2d(env)
+    png = fig._repr_png_()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    # IPython's own formatter picks it up (what a fresh kernel's display uses)
+    IPython = pytest.importorskip("IPython")
+    formatter = IPython.core.formatters.PNGFormatter()
+    assert formatter(fig) == png
+
+
+def _canvas_size(fig):
+    return FigureCanvasAgg(fig).get_width_height()
+
+
+def _title_boxes(fig):
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    renderer = canvas.get_renderer()
+    texts = [ax.title for ax in fig.axes if ax.get_title()]
+    if fig._suptitle is not None:
+        texts.append(fig._suptitle)
+    return [t.get_window_extent(renderer) for t in texts]
+
+
+def test_scaling_panel_titles_do_not_overlap_each_other_or_the_suptitle():
+    algs = (*pl.Q_FAMILY, *pl.DYNA_FAMILY)
+    rows = [
+        {
+            "algorithm": a,
+            "num_states": S,
+            "seed": k,
+            "iterations_to_optimal": S * (k + 1),
+            "compute_time_s": 0.01 * S,
+            "converged": True,
+        }
+        for a in algs
+        for S in (100, 400)
+        for k in range(3)
+    ]
+    summary = ex.summarize(rows, metrics=("iterations_to_optimal", "compute_time_s"))
+    fig = pl.scaling_panels(summary, suptitle="2D grids, 20 % obstacles, 3 seeds")
+    boxes = _title_boxes(fig)
+    assert len(boxes) == 5
+    for i, a in enumerate(boxes):
+        for b in boxes[i + 1 :]:
+            assert not a.overlaps(b), (a, b)
+    # every title lies inside the figure
+    width, height = _canvas_size(fig)
+    for b in boxes:
+        assert b.x0 >= 0 and b.x1 <= width and b.y1 <= height
