@@ -11,6 +11,7 @@ from mfpt_jax.agents import (
     train_batch,
 )
 from mfpt_jax.envs.grid import GridWorld
+from mfpt_jax.io import load, save
 from mfpt_jax.mdp import (
     TabularMDP,
     bellman_backup,
@@ -58,6 +59,7 @@ __all__ = [
     "gauss_seidel",
     "greedy",
     "learned_mdp",
+    "load",
     "mfpt",
     "mfpt_order",
     "mfpt_vi",
@@ -66,6 +68,7 @@ __all__ = [
     "policy_evaluation",
     "prioritized_vi",
     "q_values",
+    "save",
     "time_train",
     "train",
     "train_batch",
