@@ -19,6 +19,7 @@ from mfpt_jax.mdp import (
     policy_chain,
     policy_evaluation,
     q_values,
+    to_mdptoolbox,
 )
 from mfpt_jax.precision import PrecisionWarning
 from mfpt_jax.solvers.mfpt import mfpt, mfpt_order
@@ -70,6 +71,7 @@ __all__ = [
     "q_values",
     "save",
     "time_train",
+    "to_mdptoolbox",
     "train",
     "train_batch",
     "value_iteration",

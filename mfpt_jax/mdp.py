@@ -105,19 +105,34 @@ class TabularMDP(NamedTuple):
         )
 
     @classmethod
-    def from_dense(cls, P, R, terminal=None, gamma=0.99, dtype=None) -> TabularMDP:
+    def from_dense(
+        cls, P, R, terminal=None, gamma=0.99, dtype=None, *, layout: str = "SAS"
+    ) -> TabularMDP:
         """Builds an MDP from a dense model, compressed to successor lists.
 
         Args:
-          P: float [S, A, S] transition probabilities P[s, a, s'].
-          R: float [S, A, S] rewards R[s, a, s'], or [S, A] expected rewards.
+          P: float transition probabilities: [S, A, S] `P[s, a, s']` with
+            layout "SAS", or [A, S, S] `P[a, s, s']` with layout "ASS"
+            (pymdptoolbox's, as `to_mdptoolbox` returns).
+          R: float [S, A] expected rewards (either layout), or rewards of each
+            transition: [S, A, S] with layout "SAS", [A, S, S] with "ASS".
           terminal: bool [S] absorbing states (default: none).
           gamma: discount in (0, 1].
           dtype: float dtype (default: that of P).
+          layout: "SAS" | "ASS", the axis order of P (and of a 3D R).
+
+        The round trips: `from_dense(*mdp.to_dense(with_terminal=True),
+        gamma=mdp.gamma)`, and `from_dense(*to_mdptoolbox(mdp), terminal=...,
+        layout="ASS")`.
         """
+        _checks.choice(layout, "layout", ("SAS", "ASS"))
         P = _checks.host_array(P, "P")
-        if P.ndim != 3 or P.shape[0] != P.shape[2]:
-            raise ValueError(f"P must have shape [S, A, S], got shape {P.shape}")
+        want = "[S, A, S]" if layout == "SAS" else "[A, S, S]"
+        square = (0, 2) if layout == "SAS" else (1, 2)
+        if P.ndim != 3 or P.shape[square[0]] != P.shape[square[1]]:
+            raise ValueError(
+                f"P must have shape {want} (layout {layout!r}), got shape {P.shape}"
+            )
         if min(P.shape) < 1:
             raise ValueError(
                 f"P must have at least one state and action, got shape {P.shape}"
@@ -125,6 +140,17 @@ class TabularMDP(NamedTuple):
         _checks.entries(P.shape, "P", _checks.MAX_DENSE_ENTRIES)
         if not np.issubdtype(P.dtype, np.number) or np.iscomplexobj(P):
             raise TypeError(f"P must hold real numbers, got dtype {P.dtype}")
+        if layout == "ASS":
+            P = np.swapaxes(P, 0, 1)
+            R = _checks.host_array(R, "R")
+            if R.ndim == 3:
+                if R.shape != P.shape[1::-1] + P.shape[2:]:
+                    raise ValueError(
+                        f"R must have shape [S, A] or [A, S, S] = "
+                        f"{P.shape[1::-1] + P.shape[2:]} (layout 'ASS'), got "
+                        f"{R.shape}"
+                    )
+                R = np.swapaxes(R, 0, 1)
         S, A, _ = P.shape
         R = _checks.reward_array(R, (S, A, S), "R")
         _checks.probabilities(P, axis=-1, name="P")
@@ -153,25 +179,91 @@ class TabularMDP(NamedTuple):
 
         return from_gymnasium(env, gamma, dtype=dtype)
 
-    def to_dense(self) -> tuple[jax.Array, jax.Array]:
-        """Returns (P [S, A, S], R [S, A, S]); R is the probability-weighted mean
-        reward of the slots that lead to s' (0 where P is 0). Builds S x S arrays:
-        only for models that fit in memory."""
+    def to_dense(self, dtype=None, *, with_terminal: bool = False):
+        """The dense model: (P [S, A, S], R [S, A, S]), or (P, R, terminal [S])
+        with `with_terminal=True`.
+
+        R is the probability-weighted mean reward of the slots that lead to s'
+        (0 where P is 0); duplicate successors are summed into P. Terminal
+        states keep their stored rows (they are absorbing for the solvers,
+        which never back them up); the mask tells them apart. Builds S x S
+        arrays: only for models that fit in memory.
+
+        Args:
+          dtype: float dtype of P and R (default: the model's). float64 needs
+            64-bit JAX (`JAX_ENABLE_X64=1`); a float32 model's probabilities are
+            widened exactly, not recomputed.
+          with_terminal: also return the bool [S] terminal mask.
+        """
+        dtype = self.dtype if dtype is None else _dense_dtype(dtype)
         S, A, _ = self.next_state.shape
         rows = jnp.arange(S)[:, None, None]
         cols = jnp.arange(A)[None, :, None]
-        P = (
-            jnp.zeros((S, A, S), self.dtype)
-            .at[rows, cols, self.next_state]
-            .add(self.prob)
-        )
+        prob = self.prob.astype(dtype)
+        P = jnp.zeros((S, A, S), dtype).at[rows, cols, self.next_state].add(prob)
         PR = (
-            jnp.zeros((S, A, S), self.dtype)
+            jnp.zeros((S, A, S), dtype)
             .at[rows, cols, self.next_state]
-            .add(self.prob * self.reward)
+            .add(prob * self.reward.astype(dtype))
         )
         R = jnp.where(P > 0, PR / jnp.where(P > 0, P, 1), 0)
+        if with_terminal:
+            return P, R, self.terminal
         return P, R
+
+
+def _dense_dtype(dtype):
+    """A float dtype that JAX can hold as asked (no silent float64 -> float32)."""
+    try:
+        dt = np.dtype(dtype)
+    except TypeError:
+        raise TypeError(f"dtype must be a float dtype, got {dtype!r}") from None
+    if not np.issubdtype(dt, np.floating):
+        raise TypeError(f"dtype must be a float dtype, got {dt}")
+    if dt.itemsize == 8 and not jax.config.read("jax_enable_x64"):
+        raise ValueError(
+            "dtype float64 needs 64-bit JAX: set JAX_ENABLE_X64=1 or "
+            "jax.config.update('jax_enable_x64', True) first, or use "
+            "to_mdptoolbox(mdp) for float64 NumPy arrays"
+        )
+    return dt
+
+
+def to_mdptoolbox(mdp: TabularMDP) -> tuple[np.ndarray, np.ndarray]:
+    """The model in pymdptoolbox's form: (P [A, S, S], R [S, A]), float64 NumPy.
+
+    `R[s, a]` is the expected reward sum_k p_k r_k. Terminal states become
+    absorbing rows (`P[a, s, s] = 1` for every a) with reward 0, so their value
+    is 0 as in this library. Rows are renormalised in float64 (pymdptoolbox
+    checks that they sum to 1 to ~1e-15, which float32 probabilities miss).
+    Pass `float(mdp.gamma)` as the toolbox's discount:
+
+        P, R = mj.to_mdptoolbox(mdp)
+        vi = mdptoolbox.mdp.ValueIteration(P, R, float(mdp.gamma))
+
+    Args:
+      mdp: the model (S x S per action must fit in memory).
+
+    Returns:
+      (P [A, S, S], R [S, A]).
+    """
+    _checks.mdp(mdp)
+    S, A, K = mdp.next_state.shape
+    _checks.entries((A, S, S), "the dense model", _checks.MAX_DENSE_ENTRIES)
+    nxt = np.asarray(mdp.next_state)
+    prob = np.asarray(mdp.prob, np.float64)
+    reward = np.asarray(mdp.reward, np.float64)
+    term = np.asarray(mdp.terminal)
+    P = np.zeros((A, S, S))
+    s_idx = np.broadcast_to(np.arange(S)[:, None, None], nxt.shape)
+    a_idx = np.broadcast_to(np.arange(A)[None, :, None], nxt.shape)
+    np.add.at(P, (a_idx, s_idx, nxt), prob)
+    R = (prob * reward).sum(-1)
+    P[:, term, :] = 0.0
+    P[:, term, np.flatnonzero(term)] = 1.0
+    R[term] = 0.0
+    P /= P.sum(-1, keepdims=True)
+    return P, R
 
 
 def q_values(mdp: TabularMDP, values: jax.Array) -> jax.Array:
