@@ -19,6 +19,7 @@ test: $(STAMP)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check mfpt_jax tests benchmarks
 	$(VENV)/bin/ruff format --check mfpt_jax tests benchmarks
+	$(VENV)/bin/mypy  # the modules [tool.mypy] in pyproject.toml lists
 
 demo: $(STAMP)
 	$(VENV)/bin/mfpt-jax demo

@@ -10,6 +10,7 @@ from mfpt_jax.agents import (
     train,
     train_batch,
 )
+from mfpt_jax.envs import registration as _registration
 from mfpt_jax.envs.grid import GridWorld
 from mfpt_jax.io import load, save
 from mfpt_jax.mdp import (
@@ -32,6 +33,10 @@ from mfpt_jax.solvers.vi import (
 )
 
 __version__ = "0.1.0"
+
+# gymnasium.make("mfpt_jax/GridWorld-v0") after `import mfpt_jax`, without
+# importing gymnasium here (envs/registration.py).
+_registration.install()
 
 # Lazy, and left out of __all__ so that `from mfpt_jax import *` works without the
 # optional `gym` extra.

@@ -31,7 +31,7 @@ import os
 import tempfile
 import zipfile
 from collections.abc import Mapping
-from typing import Any, NamedTuple
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -46,11 +46,11 @@ __all__ = ["SCHEMAS", "SCHEMA_VERSION", "load", "read_metadata", "save"]
 SCHEMA_VERSION = 1
 META_KEY = "__metadata__"
 # schema name -> the type it rebuilds; nested NamedTuple fields by their type name
-SCHEMAS: dict[str, type] = {
+SCHEMAS: dict[str, Any] = {  # NamedTuple classes
     "mfpt_jax.TrainResult": TrainResult,
     "mfpt_jax.TabularMDP": TabularMDP,
 }
-_NESTED: dict[str, type] = {"LearnedModel": LearnedModel}
+_NESTED: dict[str, Any] = {"LearnedModel": LearnedModel}
 
 
 def _library_version() -> str:
@@ -75,7 +75,7 @@ def _host(x: Any, name: str) -> np.ndarray:
     return a
 
 
-def _flatten(obj: NamedTuple) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+def _flatten(obj: Any) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """Arrays by dotted field name, and the field layout for the metadata."""
     arrays: dict[str, np.ndarray] = {}
     layout: dict[str, Any] = {}
@@ -155,7 +155,8 @@ def save(
     fd, tmp = tempfile.mkstemp(dir=folder, prefix=".mfpt_jax-", suffix=".npz")
     try:
         with os.fdopen(fd, "wb") as f:
-            (np.savez_compressed if compress else np.savez)(f, **arrays)
+            write: Any = np.savez_compressed if compress else np.savez
+            write(f, **arrays)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

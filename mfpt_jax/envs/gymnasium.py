@@ -54,11 +54,11 @@ except ImportError as e:  # pragma: no cover - depends on the installed extras
 
 from mfpt_jax import _checks, precision
 from mfpt_jax.envs.grid import GridWorld
+from mfpt_jax.envs.registration import ENV_ID, register_envs
 from mfpt_jax.mdp import TabularMDP
 
 __all__ = ["ENV_ID", "GridWorldEnv", "from_gymnasium", "from_transition_table"]
 
-ENV_ID = "mfpt_jax/GridWorld-v0"  # gymnasium.make(ENV_ID, world=...)
 
 # -- Gymnasium in ------------------------------------------------------------------
 
@@ -195,6 +195,7 @@ def from_transition_table(
         redirect = done & mixed[e[:, 2]]
         e[redirect, 2] = S
         terminal = np.append(terminal, True)
+    assert A is not None  # set by the first state (S >= 1)
     # Merge duplicates (s, a, s'): probabilities add, rewards average by probability.
     key = (e[:, 0] * A + e[:, 1]) * n_states + e[:, 2]
     uniq, inv = np.unique(key, return_inverse=True)
@@ -400,5 +401,4 @@ class GridWorldEnv(gymnasium.Env):
         return np.concatenate(parts[:-1], axis=1)
 
 
-if ENV_ID not in gymnasium.registry:
-    gymnasium.register(ENV_ID, entry_point=GridWorldEnv)
+register_envs()  # gymnasium.make(ENV_ID, world=...): see envs/registration.py
