@@ -230,3 +230,17 @@ def test_scaling_panel_titles_do_not_overlap_each_other_or_the_suptitle():
     width, height = _canvas_size(fig)
     for b in boxes:
         assert b.x0 >= 0 and b.x1 <= width and b.y1 <= height
+
+
+def test_a_scaling_axis_over_few_decades_labels_more_than_one_tick():
+    rows = [
+        {"algorithm": "q_learning", "num_states": S, "seed": 0, "compute_time_s": 1.0}
+        for S in (28, 81, 160, 319)
+    ]
+    summary = ex.summarize(rows, metrics=("compute_time_s",))
+    fig = pl.scaling(summary, "compute_time_s", ("q_learning",))
+    ax = fig.axes[0]
+    lo, hi = ax.get_xlim()
+    shown = [t for t in ax.xaxis.get_majorticklocs() if lo <= t <= hi]
+    labels = [ax.xaxis.get_major_formatter()(t) for t in shown]
+    assert labels == ["50", "100", "200"], labels

@@ -6,10 +6,11 @@ from __future__ import annotations
 import math
 import textwrap
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from matplotlib.figure import Figure
-from matplotlib.ticker import NullFormatter
+from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
 from mfpt_jax.plotting._base import (
     COLORS,
@@ -78,6 +79,7 @@ def scaling(
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.xaxis.set_minor_formatter(NullFormatter())  # no overlapping 2x10^2 labels
+    _label_short_log_axis(ax)
     ax.set_xlabel("number of states" if x == "num_states" else x)
     ax.set_ylabel(LABELS.get(metric, metric))
     if title:
@@ -86,6 +88,16 @@ def scaling(
     if ax.lines:
         ax.legend(fontsize=8)
     return ax.figure
+
+
+def _label_short_log_axis(ax: Any) -> None:
+    """A log x axis spanning under ~2.5 decades gets ticks at 1, 2 and 5 times
+    the powers of ten, labelled as plain numbers (else it may show one label)."""
+    xs = [x for line in ax.lines for x in np.asarray(line.get_xdata(), float)]
+    xs = [x for x in xs if x > 0 and math.isfinite(x)]
+    if xs and math.log10(max(xs) / min(xs)) < 2.5:
+        ax.xaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _pos: f"{v:g}"))
 
 
 def _panel_title(letter: str, names: Sequence[str], width: int) -> str:
