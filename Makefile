@@ -3,7 +3,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: test lint demo bench clean
+.PHONY: test lint demo bench clean docs
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -21,8 +21,17 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff format --check mfpt_jax tests benchmarks
 	$(VENV)/bin/mypy  # the modules [tool.mypy] in pyproject.toml lists
 
+DOCS_STAMP := $(VENV)/.docs-installed
+
+$(DOCS_STAMP): $(STAMP)
+	$(PY) -m pip install -q -e ".[docs]"
+	touch $(DOCS_STAMP)
+
+docs: $(DOCS_STAMP)  # the API reference from the docstrings, into ./site
+	$(VENV)/bin/mkdocs build --strict
+
 demo: $(STAMP)
 	$(VENV)/bin/mfpt-jax demo
 
 clean:
-	rm -rf $(VENV) build *.egg-info
+	rm -rf $(VENV) build site *.egg-info

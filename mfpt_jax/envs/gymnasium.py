@@ -98,7 +98,7 @@ def _real(x, what):
 def from_transition_table(
     P, gamma=0.99, *, dtype=None, num_states=None, num_actions=None
 ) -> TabularMDP:
-    """Builds a `TabularMDP` from a toy-text table P[s][a] = [(p, s', r, done), ...].
+    """A `TabularMDP` from a toy-text table `P[s][a] = [(p, s', r, done), ...]`.
 
     Terminal states follow the rule of the module docstring (flagged entries into a
     "mixed" state go to an extra absorbing state at index S).
