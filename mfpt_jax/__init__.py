@@ -11,7 +11,9 @@ from mfpt_jax.agents import (
     train,
     train_batch,
 )
+from mfpt_jax.envs import registration as _registration
 from mfpt_jax.envs.grid import GridWorld
+from mfpt_jax.io import load, save
 from mfpt_jax.mdp import (
     TabularMDP,
     bellman_backup,
@@ -19,6 +21,7 @@ from mfpt_jax.mdp import (
     policy_chain,
     policy_evaluation,
     q_values,
+    to_mdptoolbox,
 )
 from mfpt_jax.precision import PrecisionWarning, X64Warning
 from mfpt_jax.solvers.mfpt import mfpt, mfpt_order
@@ -32,6 +35,10 @@ from mfpt_jax.solvers.vi import (
 )
 
 __version__ = "0.1.0"
+
+# gymnasium.make("mfpt_jax/GridWorld-v0") after `import mfpt_jax`, without
+# importing gymnasium here (envs/registration.py).
+_registration.install()
 
 # Lazy, and left out of __all__ so that `from mfpt_jax import *` works without the
 # optional `gym` extra.
@@ -61,6 +68,7 @@ __all__ = [
     "gauss_seidel",
     "greedy",
     "learned_mdp",
+    "load",
     "mfpt",
     "mfpt_order",
     "mfpt_vi",
@@ -70,7 +78,9 @@ __all__ = [
     "policy_evaluation",
     "prioritized_vi",
     "q_values",
+    "save",
     "time_train",
+    "to_mdptoolbox",
     "train",
     "train_batch",
     "value_iteration",
