@@ -47,9 +47,7 @@ from mfpt_jax.mdp import (
     TabularMDP,
     _policy_evaluation,
     policy_chain,
-    policy_evaluation,
 )
-from mfpt_jax.solvers.vi import value_iteration
 
 BLOCK = 4096  # iterations whose random words are drawn together (at most)
 
