@@ -17,13 +17,14 @@ def test_help_of_every_subcommand_explains_itself(capsys):
         cli.main(["--help"])
     assert e.value.code == 0
     top = capsys.readouterr().out
-    for word in ("demo", "train", "sweep", "plot", "iterations", "MFPT"):
+    for word in ("demo", "train", "sweep", "plot", "summary", "iterations", "MFPT"):
         assert word in top
     for sub, words in {
         "demo": ("--out", "results/demo", "--seeds"),
         "train": ("--size", "--algorithm", "example"),
-        "sweep": ("--sizes", "--results", "resume", "kill -9"),
-        "plot": ("results", "--out", "summary.csv"),
+        "sweep": ("--sizes", "--results", "resume", "kill -9", "--config", "at once"),
+        "plot": ("results", "--out", "summary.csv", "read only"),
+        "summary": ("--format", "markdown", "latex", "csv", "--by"),
     }.items():
         with pytest.raises(SystemExit):
             cli.main([sub, "--help"])

@@ -142,8 +142,7 @@ def test_cell_keys_change_with_dtype_and_library_version(monkeypatch):
 _RUN = textwrap.dedent("""
     import json, os, sys, time
     sys.path.insert(0, {tests!r})
-    from readonly import read_only_fixture  # noqa: F401  (the read_only fixture)
-from standin_learner import make_fns
+    from standin_learner import make_fns
     from mfpt_jax import experiments as ex
     path, log, go, sleep, n = sys.argv[1:6]
     open(go + "." + str(os.getpid()), "w").close()   # ready
