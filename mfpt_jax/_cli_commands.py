@@ -10,19 +10,8 @@ import sys
 import time
 
 from mfpt_jax import _cliargs as _args
-from mfpt_jax._cliargs import ALGORITHMS, UsageError
+from mfpt_jax._cliargs import ALGORITHMS, UsageError, make_world, named_spec, spec_of
 from mfpt_jax.experiments import tables
-
-
-def _spec(args, size=None):
-    from mfpt_jax import experiments as ex
-
-    size = size or args.size
-    common = {"slip": args.slip, "gamma": args.gamma}
-    if getattr(args, "blocks", False):
-        start = ex.WALLS_3D["start"] if len(size) == 3 else None
-        return ex.box_world(size, start=start, **common)
-    return ex.random_grid(size, args.density, args.map_seed, **common)
 
 
 def default_budget(num_states: int, algorithm: str) -> tuple[int, int]:
@@ -92,14 +81,21 @@ def _plots(rows, out, title=""):
 
 def cmd_demo(args) -> int:
     from mfpt_jax import experiments as ex
+    from mfpt_jax.envs.grid import GridWorld
 
     t0 = time.perf_counter()
     _args.output_dir(args.out, "--out")
     os.makedirs(args.out, exist_ok=True)
-    spec = ex.box_world(args.size, slip=args.slip)
-    env = ex.make_env(spec)
+    spec = named_spec(args)
+    if spec is None:
+        gamma = 0.99 if args.gamma is None else args.gamma
+        spec = ex.box_world(args.size, slip=args.slip, gamma=gamma)
+        label = f"{args.size}x{args.size} block world"
+    else:
+        label = ex.describe(spec)
+    env = make_world(spec)
     print(
-        f"demo: {args.size}x{args.size} block world ({env.num_states} states, "
+        f"demo: {label} ({env.num_states} states, "
         f"{env.num_actions} actions), {len(args.algorithms)} algorithms x "
         f"{args.seeds} seeds -> {args.out}",
         flush=True,
@@ -119,8 +115,9 @@ def cmd_demo(args) -> int:
     print()
     print(format_table(summary))
     _write_text(os.path.join(args.out, "summary.csv"), tables.csv_text(summary))
-    paths = _plots(rows, args.out, title=f"{args.size}x{args.size} block world")
-    paths += _demo_maps(env, spec, rows, args.out)
+    paths = _plots(rows, args.out, title=label)
+    if isinstance(env, GridWorld):  # a grid: maps of the learned policy
+        paths += _demo_maps(env, spec, rows, args.out)
     print("\nwrote", results, "and", ", ".join(paths))
     print(f"demo finished in {time.perf_counter() - t0:.0f} s")
     return 0
@@ -190,11 +187,12 @@ def cmd_train(args) -> int:
         with open(args.map) as f:
             env = mj.GridWorld.from_ascii(f.read(), slip=args.slip)
         spec_label = args.map
+        gamma = 0.99 if args.gamma is None else args.gamma
+        mdp = env.to_mdp(gamma=gamma, dtype=args.dtype)
     else:
-        spec = _spec(args)
-        env = ex.make_env(spec)
+        spec = spec_of(args)
+        env, mdp = make_world(spec, mdp=True, dtype=args.dtype)
         spec_label = ex.describe(spec)
-    mdp = env.to_mdp(gamma=args.gamma, dtype=args.dtype)
     max_it, every = _budget(args, env.num_states, args.algorithm)
     seeds = range(args.seed, args.seed + args.seeds)
     keys = jax.numpy.stack([jax.random.PRNGKey(s) for s in seeds])
@@ -279,6 +277,10 @@ def _sweep_cells(args):
         from mfpt_jax.experiments import sweepfile
 
         _args.input_file(args.config, "--config")
+        given = [f for f in ("movingai", "dyna_maze", "gym") if getattr(args, f)]
+        if given or args.sizes:
+            flag = "--" + (given[0].replace("_", "-") if given else "sizes")
+            raise UsageError(f"{flag}: --config names its own worlds; drop {flag}")
         sf = sweepfile.load(
             args.config, budget=lambda S, a: _budget(args, S, a), agent=agent
         )
@@ -288,14 +290,20 @@ def _sweep_cells(args):
             if r is not None
         )
         return sf.cells, results, sf
-    if not args.sizes:
-        raise UsageError("sweep needs --sizes or --config")
+    named = named_spec(args)
+    if named is None and not args.sizes:
+        raise UsageError(
+            "sweep needs --sizes, --config, --movingai, --dyna-maze or --gym"
+        )
+    if named is not None and args.sizes:
+        raise UsageError("give --sizes or a named world (--movingai, ...), not both")
     for a in args.algorithms:
         _args.agent_config(a, agent)
     cells = []
-    for size in args.sizes:
-        spec = _spec(args, size)
-        S = ex.make_env(spec).num_states
+    for spec in (
+        [named] if named is not None else [spec_of(args, s) for s in args.sizes]
+    ):
+        S = make_world(spec).num_states
         cells += ex.grid(
             args.algorithms,
             [spec],

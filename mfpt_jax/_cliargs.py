@@ -1,4 +1,5 @@
-"""Argument types, output-path checks and the AgentConfig flags of `mfpt-jax`.
+"""Argument types, path checks, worlds from flags and the AgentConfig flags of
+`mfpt-jax`.
 
 Every check here runs before any compute and raises `UsageError` (a ValueError):
 the command prints it as one line and exits with status 2.
@@ -78,6 +79,24 @@ def positive(text: str) -> int:
 
 def nonnegative(text: str) -> int:
     return _int(text, 0, "an integer >= 0")
+
+
+def movingai(text: str) -> tuple[str, str, int]:
+    """MAP[:SCEN[:I]] -> (map, scen, i); SCEN defaults to MAP + '.scen', I to 0."""
+    parts = text.split(":")
+    try:
+        if len(parts) > 3 or not parts[0]:
+            raise ValueError
+        i = int(parts[2]) if len(parts) == 3 else 0
+        if i < 0:
+            raise ValueError
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            "must be MAP[:SCEN[:I]] with I >= 0, e.g. arena.map:arena.map.scen:7, "
+            f"got {text!r}"
+        ) from None
+    scen = parts[1] if len(parts) > 1 and parts[1] else parts[0] + ".scen"
+    return parts[0], scen, i
 
 
 # -- paths, checked before any compute -----------------------------------------
@@ -174,6 +193,83 @@ def input_file(path, flag: str) -> str:
     except OSError as e:
         raise UsageError(f"{flag} {path}: cannot read it ({e.strerror})") from None
     return path
+
+
+def movingai_file(path: str, flag: str = "--movingai") -> str:
+    """Checks a Moving AI file: a readable file, or the bare name of a bundled
+    one ("arena.map"). Returns `path` unchanged (the spec records the name)."""
+    if path and not os.path.exists(path) and not os.path.dirname(path):
+        from mfpt_jax.envs import movingai as mai
+
+        try:
+            mai.bundled(path)
+            return path
+        except ValueError:
+            raise UsageError(
+                f"{flag} {path}: no such file (nor a bundled one; try arena.map)"
+            ) from None
+    return input_file(path, flag)
+
+
+# -- worlds from flags --------------------------------------------------------
+
+
+def spec_of(args, size=None):
+    """The world spec of the flags: a named world, else a random or block grid
+    of `size` (default `args.size`); grids default to gamma 0.99."""
+    from mfpt_jax import experiments as ex
+
+    named = named_spec(args)
+    if named is not None:
+        return named
+    size = size or args.size
+    common = {"slip": args.slip, "gamma": 0.99 if args.gamma is None else args.gamma}
+    if getattr(args, "blocks", False):
+        start = ex.WALLS_3D["start"] if len(size) == 3 else None
+        return ex.box_world(size, start=start, **common)
+    return ex.random_grid(size, args.density, args.map_seed, **common)
+
+
+def named_spec(args):
+    """The spec of --movingai / --dyna-maze / --gym (files and the gymnasium
+    package checked, as UsageError), or None."""
+    from mfpt_jax import experiments as ex
+
+    gamma = {} if args.gamma is None else {"gamma": args.gamma}
+    if getattr(args, "movingai", None):
+        path, scen, i = args.movingai
+        movingai_file(path)
+        movingai_file(scen, "--movingai scenario file")
+        return ex.movingai_world(path, scen, i, slip=args.slip, **gamma)
+    if getattr(args, "dyna_maze", None):
+        return ex.dyna_maze_world(args.dyna_maze, slip=args.slip, **gamma)
+    if getattr(args, "gym", None):
+        import importlib.util
+
+        if importlib.util.find_spec("gymnasium") is None:
+            raise UsageError("--gym needs gymnasium: pip install 'mfpt-jax[gym]'")
+        if args.slip:
+            raise UsageError("--slip does not apply to --gym (its model is fixed)")
+        return ex.gymnasium_world(args.gym, **gamma)
+    return None
+
+
+def make_world(spec, mdp=False, dtype=None):
+    """The env (or (env, mdp)) of a spec; a Gymnasium id that cannot be made is
+    a UsageError."""
+    from mfpt_jax import experiments as ex
+
+    make = (
+        (lambda: ex.make_mdp(spec, dtype=dtype)) if mdp else (lambda: ex.make_env(spec))
+    )
+    if spec.get("kind") != "gymnasium":
+        return make()
+    import gymnasium
+
+    try:
+        return make()
+    except gymnasium.error.Error as e:
+        raise UsageError(f"--gym {spec['id']}: {e}") from None
 
 
 # -- AgentConfig fields as flags -----------------------------------------------

@@ -49,15 +49,53 @@ Start with `mfpt-jax demo`; every subcommand has its own --help."""
 # -- world and budget ----------------------------------------------------------
 
 
-def _world_args(p, default_size=None, single=True):
-    g = p.add_argument_group("world")
-    if single:
-        g.add_argument(
+def _named_world_args(g, map_flag=False):
+    """--movingai, --dyna-maze, --gym (and --map), at most one of them."""
+    x = g.add_mutually_exclusive_group()
+    if map_flag:
+        x.add_argument(
             "--map",
             metavar="FILE",
             help="ASCII map file: '#' obstacle, '.' free, 'S' start, 'G' goal "
             "(3D: layers separated by blank lines)",
         )
+    x.add_argument(
+        "--movingai",
+        type=_args.movingai,
+        metavar="MAP[:SCEN[:I]]",
+        help="Moving AI benchmark problem I (default 0) of SCEN (default "
+        "MAP.scen): 8 moves, no corner cutting, octile costs, gamma 1 unless "
+        "--gamma; the bundled arena.map works by name",
+    )
+    x.add_argument(
+        "--dyna-maze",
+        type=_args.positive,
+        metavar="SCALE",
+        help="Sutton & Barto's Dyna maze, each cell a SCALE x SCALE block "
+        "(1: Example 8.1); gamma 0.95 unless --gamma",
+    )
+    x.add_argument(
+        "--gym",
+        metavar="ID",
+        help="a Gymnasium toy-text env, e.g. FrozenLake-v1 (needs the gym extra: "
+        "pip install 'mfpt-jax[gym]')",
+    )
+
+
+def _gamma_arg(g):
+    g.add_argument(
+        "--gamma",
+        type=float,
+        default=None,
+        help="discount (default: the world's: 0.95 for --dyna-maze, 1 for "
+        "--movingai, else 0.99)",
+    )
+
+
+def _world_args(p, default_size=None, single=True):
+    g = p.add_argument_group("world")
+    _named_world_args(g, map_flag=single)
+    if single:
         g.add_argument(
             "--size",
             type=_args.size,
@@ -87,7 +125,7 @@ def _world_args(p, default_size=None, single=True):
         default=0.0,
         help="probability that a random action replaces the chosen one (default 0)",
     )
-    g.add_argument("--gamma", type=float, default=0.99, help="discount (default 0.99)")
+    _gamma_arg(g)
     g.add_argument(
         "--dtype",
         choices=("float32", "float64"),
@@ -199,6 +237,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="comma list (default all five)",
     )
     d.add_argument("--slip", type=float, default=0.0, help="slip probability")
+    w = d.add_argument_group("world (default: the block world of --size)")
+    _named_world_args(w)
+    _gamma_arg(w)
     d.add_argument("--quiet", action="store_true", help="no progress bar or lines")
     _devices_arg(d, default=os.cpu_count() or 1)
     d.set_defaults(func=cmd_demo)

@@ -20,9 +20,10 @@ def test_help_of_every_subcommand_explains_itself(capsys):
     for word in ("demo", "train", "sweep", "plot", "summary", "iterations", "MFPT"):
         assert word in top
     for sub, words in {
-        "demo": ("--out", "results/demo", "--seeds"),
-        "train": ("--size", "--algorithm", "example"),
-        "sweep": ("--sizes", "--results", "resume", "kill -9", "--config", "at once"),
+        "demo": ("--out", "results/demo", "--seeds", "--dyna-maze", "--gym"),
+        "train": ("--size", "--algorithm", "example", "--movingai", "--gamma"),
+        "sweep": ("--sizes", "--results", "resume", "kill -9", "--config", "at once")
+        + ("--movingai", "--dyna-maze", "--gym"),
         "plot": ("results", "--out", "summary.csv", "read only"),
         "summary": ("--format", "markdown", "latex", "csv", "--by"),
     }.items():

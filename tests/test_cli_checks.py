@@ -35,10 +35,11 @@ def no_compute(monkeypatch):
 def standin(monkeypatch):
     """The stand-in learner behind `train` and `sweep`; records train configs."""
     _, train_batch, time_train = make_fns()
-    seen = {"cfgs": [], "timed": []}
+    seen = {"cfgs": [], "timed": [], "gammas": []}
 
     def tb(keys, mdp, cfg, **kw):
         seen["cfgs"].append(cfg)
+        seen["gammas"].append(float(mdp.gamma))
         return train_batch(keys, mdp, cfg, **kw)
 
     def tt(key, mdp, cfg, *, iterations, start, target, repeats):
@@ -102,7 +103,17 @@ def test_output_paths_are_checked_before_any_compute(
         (["train", "--timing-repeats", "x"], ["--timing-repeats"]),
         (["sweep", "--sizes", ""], ["--sizes", "10x10,20x20"]),
         (["sweep", "--sizes", ","], ["--sizes"]),
-        (["sweep"], ["--sizes or --config"]),
+        (["sweep"], ["--sizes", "--config", "--movingai", "--dyna-maze", "--gym"]),
+        (["sweep", "--sizes", "4x4", "--dyna-maze", "2"], ["--sizes", "not both"]),
+        (["train", "--movingai", "nope.map"], ["--movingai nope.map", "no such file"]),
+        (["train", "--movingai", "arena.map:arena.map.scen:x"], ["MAP[:SCEN[:I]]"]),
+        (["train", "--movingai", "arena.map:arena.map.scen:999"], ["scenario", "999"]),
+        (["train", "--dyna-maze", "0"], ["--dyna-maze", "positive"]),
+        (["train", "--dyna-maze", "2", "--gym", "Taxi-v3"], ["not allowed"]),
+        (["train", "--map", "m.txt", "--movingai", "arena.map"], ["not allowed"]),
+        (["train", "--gym", "FrozenLake-v1", "--slip", "0.1"], ["--slip", "--gym"]),
+        (["train", "--gym", "NoSuchWorld-v0"], ["--gym NoSuchWorld-v0"]),
+        (["demo", "--dyna-maze", "1", "--movingai", "arena.map"], ["not allowed"]),
         (["train", "--plan-every", "0"], ["plan_every"]),
         (["train", "--sampling", "sideways"], ["sampling"]),
         (["summary", "nofile.jsonl"], ["no such file"]),
@@ -110,6 +121,66 @@ def test_output_paths_are_checked_before_any_compute(
 )
 def test_usage_errors_are_one_line_with_exit_status_2(capsys, no_compute, argv, words):
     _usage_error(capsys, argv, *words)
+
+
+def test_a_moving_ai_map_without_its_scenario_file_is_a_usage_error(
+    tmp_path, capsys, no_compute
+):
+    m = tmp_path / "room.map"
+    m.write_text("type octile\nheight 2\nwidth 2\nmap\n..\n..\n")
+    _usage_error(capsys, ["train", "--movingai", str(m)], f"{m}.scen", "no such file")
+
+
+def _counted(path, passable=".GS"):
+    """Passable cells of a Moving AI map file, counted from its text."""
+    grid = open(path).read().split("map\n", 1)[1]
+    return sum(grid.count(c) for c in passable)
+
+
+def test_named_worlds_train_at_their_own_discount_unless_gamma_is_given(
+    capsys, standin
+):
+    from mfpt_jax.envs import movingai
+
+    arena = _counted(movingai.bundled("arena.map"))
+    cases = [  # (flags, states, gamma): Dyna maze 6 x 9 with 7 walls; 4 x 4 lake
+        (["--dyna-maze", "1"], 6 * 9 - 7, 0.95),
+        (["--dyna-maze", "2"], 4 * (6 * 9 - 7), 0.95),
+        (["--movingai", "arena.map"], arena, 1.0),
+        (["--movingai", "arena.map::5", "--gamma", "0.9"], arena, 0.9),
+        (["--gym", "FrozenLake-v1"], 16, 0.99),
+        (["--size", "3x5", "--density", "0"], 15, 0.99),
+    ]
+    for flags, S, gamma in cases:
+        assert cli.main(["train", *flags, "--seeds", "2", "--json", "-"]) == 0, flags
+        record = json.loads(capsys.readouterr().out)
+        assert standin["gammas"][-1] == pytest.approx(gamma), flags
+        for r in record["runs"]:
+            assert r["iterations_to_optimal"] == expected_iterations(r["seed"], S)
+    assert record["env"] == "3x5 random"
+
+
+def test_a_sweep_and_a_demo_run_on_a_named_world_without_sizes(
+    tmp_path, capsys, standin
+):
+    results = tmp_path / "r.jsonl"
+    argv = ["sweep", "--dyna-maze", "1", "--algorithms", "q_learning,mfpt_q"]
+    assert cli.main(argv + ["--seeds", "2", "--results", str(results), "--quiet"]) == 0
+    rows = ex.ResultsFile(results).load()
+    assert {(r["algorithm"], r["seed"]) for r in rows} == {
+        (a, s) for a in ("q_learning", "mfpt_q") for s in (0, 1)
+    }
+    assert {(r["env"]["kind"], r["env"]["gamma"], r["num_states"]) for r in rows} == {
+        ("dyna_maze", 0.95, 47)
+    }
+    out = tmp_path / "demo"
+    argv = ["demo", "--gym", "FrozenLake-v1", "--seeds", "2", "--out", str(out)]
+    assert cli.main(argv + ["--algorithms", "mfpt_q", "--quiet"]) == 0
+    assert "FrozenLake-v1" in capsys.readouterr().out
+    rows = ex.ResultsFile(out / "results.jsonl").load()
+    assert {r["env"]["id"] for r in rows} == {"FrozenLake-v1"} and len(rows) == 2
+    assert all(r["num_states"] == 16 for r in rows)
+    assert not (out / "landscape.png").exists()  # no grid to draw the maps on
 
 
 def test_every_settable_agentconfig_field_is_a_flag_of_train_and_sweep(capsys):
