@@ -11,6 +11,9 @@ clip). The world is the built-in block world (`experiments.BLOCKS_2D`).
 Writes into --out (default results/): landscapes.png (Fig. 1c-f), policy.png
 (Fig. 1a/b: world, converged policy as arrows, a sampled trajectory),
 landscapes.json (stages, reachable fraction, MFPT from the start).
+
+XLA:CPU's small-while-loop limit is raised first (`mfpt_jax.agents.fast_cpu_loops`:
+bitwise the same results, faster loops) unless --default-xla is given.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ import numpy as np  # noqa: E402
 
 from mfpt_jax import experiments as ex  # noqa: E402
 from mfpt_jax import plotting as pl  # noqa: E402
+from mfpt_jax.agents import fast_cpu_loops  # noqa: E402
 
 
 def main(argv=None):
@@ -38,7 +42,14 @@ def main(argv=None):
     p.add_argument("--stages", type=int, default=5, help="landscapes (>= 2)")
     p.add_argument("--algorithm", default="mfpt_q")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--default-xla",
+        action="store_true",
+        help="leave XLA:CPU's small-loop limit at its default "
+        "(mfpt_jax.agents.fast_cpu_loops)",
+    )
     args = p.parse_args(argv)
+    fast = False if args.default_xla else fast_cpu_loops()  # before any JAX work
     n = args.size or (12 if args.quick else 24)
     t0 = time.perf_counter()
     env = ex.make_env(ex.box_world(n))
@@ -84,6 +95,7 @@ def main(argv=None):
                 "algorithm": args.algorithm,
                 "stages": record,
                 "trajectory": path.tolist(),
+                "fast_cpu_loops": fast,
             },
             f,
             indent=1,

@@ -11,6 +11,9 @@ mean more states. Resumable.
 
 Writes into --out (default results/): training_time.jsonl, training_time.png,
 training_time_summary.csv/json.
+
+XLA:CPU's small-while-loop limit is raised first (`mfpt_jax.agents.fast_cpu_loops`:
+bitwise the same results, faster loops) unless --default-xla is given.
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ from reproduce_2d import write_summary  # noqa: E402
 
 from mfpt_jax import experiments as ex  # noqa: E402
 from mfpt_jax import plotting as pl  # noqa: E402
+from mfpt_jax.agents import fast_cpu_loops  # noqa: E402
 from mfpt_jax.cli import format_table  # noqa: E402
 
 ALGORITHMS = ("q_learning", "mfpt_q", "dyna_q", "mfpt_dyna")
@@ -51,7 +55,14 @@ def main(argv=None):
         default=0.5,
         help="seconds one real move of the robot takes (default 0.5)",
     )
+    p.add_argument(
+        "--default-xla",
+        action="store_true",
+        help="leave XLA:CPU's small-loop limit at its default "
+        "(mfpt_jax.agents.fast_cpu_loops)",
+    )
     args = p.parse_args(argv)
+    fast = False if args.default_xla else fast_cpu_loops()  # before any JAX work
     res = args.resolutions or ([5, 7, 8] if args.quick else [5, 7, 8, 10, 12])
     seeds = args.seeds or (3 if args.quick else 8)
     name = "training_time" + ("_quick" if args.quick else "")
@@ -100,6 +111,7 @@ def main(argv=None):
             "resolutions": res,
             "seeds": seeds,
             "wall_s_this_run": wall,
+            "fast_cpu_loops": fast,
         },
     )
     print(f"wrote {png} ({wall:.0f} s)")

@@ -12,6 +12,9 @@ last stage is trained until its greedy policy is optimal.
 
 Writes into --out (default results/): world_3d.png (Fig. 4), trajectories_3d.png
 (Fig. 6), trajectories_3d.json (the paths and the trials behind each stage).
+
+XLA:CPU's small-while-loop limit is raised first (`mfpt_jax.agents.fast_cpu_loops`:
+bitwise the same results, faster loops) unless --default-xla is given.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ import numpy as np  # noqa: E402
 from mfpt_jax import agents  # noqa: E402
 from mfpt_jax import experiments as ex  # noqa: E402
 from mfpt_jax import plotting as pl  # noqa: E402
+from mfpt_jax.agents import fast_cpu_loops  # noqa: E402
 
 
 def greedy_path(env, mdp, q):
@@ -46,7 +50,14 @@ def main(argv=None):
     p.add_argument("--resolution", type=int, help="voxels per side (default 10)")
     p.add_argument("--algorithm", default="q_learning")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--default-xla",
+        action="store_true",
+        help="leave XLA:CPU's small-loop limit at its default "
+        "(mfpt_jax.agents.fast_cpu_loops)",
+    )
     args = p.parse_args(argv)
+    fast = False if args.default_xla else fast_cpu_loops()  # before any JAX work
     n = args.resolution or (7 if args.quick else 10)
     t0 = time.perf_counter()
     env = ex.make_env(ex.box_world(n, start=ex.WALLS_3D["start"]))
@@ -120,6 +131,7 @@ def main(argv=None):
                 "seed": args.seed,
                 "iterations_to_optimal": n_opt,
                 "stages": record,
+                "fast_cpu_loops": fast,
             },
             f,
             indent=1,

@@ -254,6 +254,8 @@ def cmd_train(args) -> int:
             "timing_repeats": args.timing_repeats,
             "dtype": str(mdp.dtype),
             "devices": jax.device_count(),
+            "fast_cpu_loops": getattr(args, "fast_cpu_loops", False),
+            "xla_flags": os.environ.get("XLA_FLAGS", ""),
             "mfpt_jax_version": mj.__version__,
             "jax_version": jax.__version__,
             "runs": out,

@@ -9,6 +9,9 @@ mfpt-jax summary results/sweep.jsonl --format markdown
 
 Usage errors (bad flags, output paths that cannot be written, input files that
 are missing) are found before any compute and reported in one line, exit status 2.
+demo, train and sweep first raise XLA:CPU's small-while-loop limit
+(`mfpt_jax.agents.fast_cpu_loops`: the same results, faster loops); --default-xla
+leaves it.
 """
 
 from __future__ import annotations
@@ -161,7 +164,7 @@ def _budget_args(p, timing_default=1):
     )
 
 
-def _devices_arg(p, default=None) -> None:
+def _process_args(p, default=None) -> None:
     what = (
         f"default {default}, the cores of this machine"
         if default
@@ -175,6 +178,30 @@ def _devices_arg(p, default=None) -> None:
         help=f"split the seeds over N host CPU devices (N cores; {what}); "
         "results are the same for any N",
     )
+    p.add_argument(
+        "--default-xla",
+        action="store_true",
+        help="leave XLA:CPU's small-while-loop limit at its default; without "
+        "it the limit is raised (mfpt_jax.agents.fast_cpu_loops: the same "
+        "results, 1.5-3x faster learner loops)",
+    )
+
+
+def _use_fast_cpu_loops(args) -> None:
+    """`agents.fast_cpu_loops()` for the commands that train, unless
+    --default-xla; a no-op (no warning) once JAX's backend has started, as when
+    `main` is called from a live session."""
+    if not hasattr(args, "default_xla"):
+        return
+    args.fast_cpu_loops = False
+    if not args.default_xla:
+        import warnings
+
+        from mfpt_jax import agents
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            args.fast_cpu_loops = agents.fast_cpu_loops()
 
 
 def _use_cpu_devices(n) -> None:
@@ -241,7 +268,7 @@ def build_parser() -> argparse.ArgumentParser:
     _named_world_args(w)
     _gamma_arg(w)
     d.add_argument("--quiet", action="store_true", help="no progress bar or lines")
-    _devices_arg(d, default=os.cpu_count() or 1)
+    _process_args(d, default=os.cpu_count() or 1)
     d.set_defaults(func=cmd_demo)
 
     t = sub.add_parser(
@@ -265,7 +292,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="also write the results as JSON ('-': to stdout, the report then "
         "goes to stderr)",
     )
-    _devices_arg(t)
+    _process_args(t)
     _args.add_agent_flags(t)
     t.set_defaults(func=cmd_train)
 
@@ -313,7 +340,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _budget_args(s)
     s.add_argument("--quiet", action="store_true", help="no progress bar or lines")
-    _devices_arg(s)
+    _process_args(s)
     _args.add_agent_flags(s)
     s.set_defaults(func=cmd_sweep)
 
@@ -360,6 +387,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    _use_fast_cpu_loops(args)  # before any JAX computation
     if not getattr(args, "func", None):
         parser.print_help()
         return 2

@@ -157,5 +157,7 @@ def test_train_on_two_cpu_devices_gives_the_one_device_result(tmp_path):
         assert out.returncode == 0, out.stderr[-2000:]
         written = json.loads(path.read_text())
         assert written["devices"] == int(n)
+        assert written["fast_cpu_loops"] is True  # the CLI's default
+        assert "xla_cpu_small_while_loop_byte_threshold" in written["xla_flags"]
         runs.append(written["runs"])
     assert runs[0] == runs[1] and len(runs[0]) == 3

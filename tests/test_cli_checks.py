@@ -183,6 +183,32 @@ def test_a_sweep_and_a_demo_run_on_a_named_world_without_sizes(
     assert not (out / "landscape.png").exists()  # no grid to draw the maps on
 
 
+def test_training_commands_raise_the_xla_loop_limit_first_unless_default_xla(
+    tmp_path, capsys, standin, monkeypatch
+):
+    events = []
+    monkeypatch.setattr(agents, "fast_cpu_loops", lambda: events.append("fast"))
+    train_batch = agents.train_batch
+    monkeypatch.setattr(
+        agents,
+        "train_batch",
+        lambda *a, **k: events.append("train") or train_batch(*a, **k),
+    )
+    argv = ["train", "--size", "3x3", "--density", "0", "--json", "-"]
+    assert cli.main(argv) == 0
+    assert events == ["fast", "train"]
+    capsys.readouterr()
+    events.clear()
+    assert cli.main(argv + ["--default-xla"]) == 0
+    assert events == ["train"]
+    assert json.loads(capsys.readouterr().out)["fast_cpu_loops"] is False
+    events.clear()
+    sweep = ["sweep", "--sizes", "3x3", "--seeds", "1", "--quiet"]
+    assert cli.main(sweep + ["--results", str(tmp_path / "r.jsonl")]) == 0
+    assert cli.main(["summary", str(tmp_path / "r.jsonl")]) == 0  # trains nothing
+    assert events == ["fast"]
+
+
 def test_every_settable_agentconfig_field_is_a_flag_of_train_and_sweep(capsys):
     settable = [
         f.name

@@ -74,6 +74,11 @@ def test_notebook_executes_at_tiny_sizes_and_shows_its_figures(
     ]
     assert not errors, errors
     outputs = [o for c in nb.cells for o in c.get("outputs", [])]
+    # the first code cell raises XLA:CPU's loop limit before JAX starts (else
+    # fast_cpu_loops warns that the backend has already started)
+    first = next(c for c in nb.cells if c.cell_type == "code")
+    assert "agents.fast_cpu_loops()" in first.source, path.name
+    assert not any("already started" in o.get("text", "") for o in outputs), path.name
     pngs = [o for o in outputs if "image/png" in o.get("data", {})]
     assert len(pngs) >= MIN_FIGURES.get(path.stem, 1), path.name
     # no figure fell back to its text repr alone ("<Figure size 420x360 with 2 Axes>")
