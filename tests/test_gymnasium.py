@@ -252,7 +252,11 @@ def test_the_same_seed_gives_the_same_episode():
     def run(seed):
         env = mg.GridWorldEnv(world, random_start=True)
         obs = [env.reset(seed=seed)[0]]
-        obs += [env.step(i % 9)[0] for i in range(30)]
+        for i in range(30):  # episodes end at the goal: reset, as gymnasium asks
+            o, _, terminated, truncated, _ = env.step(i % 9)
+            obs.append(o)
+            if terminated or truncated:
+                obs.append(env.reset()[0])
         return obs
 
     assert run(7) == run(7)

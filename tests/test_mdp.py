@@ -107,7 +107,7 @@ def test_policy_chain_selects_the_rows_of_the_policy(model):
     )
 
 
-@pytest.mark.parametrize("method", ["dense", "iterative"])
+@pytest.mark.parametrize("method", ["dense", "jacobi"])
 def test_policy_evaluation_matches_a_numpy_linear_solve(model, method):
     P, R, terminal = model
     mdp = mj.TabularMDP.from_dense(P, R, terminal=terminal, gamma=0.9)
@@ -136,7 +136,7 @@ def test_undiscounted_evaluation_is_minus_inf_where_the_policy_never_terminates(
     R = -np.ones((5, 1))
     mdp = mj.TabularMDP.from_dense(P, R, terminal=np.arange(5) == 2, gamma=1.0)
     pol = jnp.zeros(5, jnp.int32)
-    for method in ("dense", "iterative"):
+    for method in ("dense", "jacobi"):
         v = np.asarray(mj.policy_evaluation(mdp, pol, method=method))
         assert v.tolist() == [-2.0, -1.0, 0.0, -np.inf, -np.inf]
 
@@ -186,7 +186,7 @@ def loops_chain():
     return P, R, np.arange(S) == 4, want
 
 
-@pytest.mark.parametrize("method", ["dense", "iterative"])
+@pytest.mark.parametrize("method", ["dense", "jacobi"])
 def test_undiscounted_evaluation_is_zero_on_zero_loops_and_signed_inf_elsewhere(method):
     P, R, terminal, want = loops_chain()
     mdp = mj.TabularMDP.from_dense(P, R, terminal=terminal, gamma=1.0)
@@ -245,7 +245,7 @@ def oracle_undiscounted(Pc, b, terminal):
     return V, mixed
 
 
-@pytest.mark.parametrize("method", ["dense", "iterative"])
+@pytest.mark.parametrize("method", ["dense", "jacobi"])
 def test_undiscounted_evaluation_of_random_chains_matches_a_recurrent_class_oracle(
     method,
 ):

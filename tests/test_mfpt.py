@@ -20,7 +20,7 @@ from conftest import (
 import mfpt_jax as mj
 from mfpt_jax.solvers import mfpt as mfpt_module
 
-METHODS = ["dense", "iterative"]
+METHODS = ["dense", "block_gs"]
 S_RAND, K_RAND = 12, 3  # one shape for every random chain: one compile per method
 
 
@@ -189,22 +189,23 @@ def test_mfpt_of_a_policy_in_a_many_action_mdp_matches_the_oracle():
 
 
 @pytest.mark.parametrize("slip,shape", [(0.2, (6, 6)), (0.3, (3, 3, 4))])
-def test_dense_and_iterative_mfpt_agree_on_slippery_grids(slip, shape):
+def test_dense_block_gs_and_the_old_iterative_name_agree_on_slippery_grids(slip, shape):
     env = mj.GridWorld.random(shape, obstacle_density=0.2, seed=4, slip=slip)
     mdp = env.to_mdp(gamma=0.95)
     P, R = (np.asarray(x) for x in mdp.to_dense())
     vstar = oracle_vi(P, R, np.asarray(mdp.terminal), 0.95)
     policy = mj.greedy(mdp, jnp.asarray(vstar))
     dense = np.asarray(mj.mfpt(mdp, policy, env.goal, method="dense"))
-    it = np.asarray(mj.mfpt(mdp, policy, env.goal, method="iterative"))
+    it = np.asarray(mj.mfpt(mdp, policy, env.goal, method="block_gs"))
+    with pytest.warns(DeprecationWarning, match='use method="block_gs"'):
+        alias = np.asarray(mj.mfpt(mdp, policy, env.goal, method="iterative"))
     target = np.arange(env.num_states) == env.goal
     want = oracle_mfpt(absorbing(chain_of(P, np.asarray(policy)), target), target)
-    np.testing.assert_array_equal(np.isinf(dense), np.isinf(want))
-    np.testing.assert_array_equal(np.isinf(it), np.isinf(want))
     fin = np.isfinite(want)
     assert fin.sum() > env.num_states // 2
-    np.testing.assert_allclose(dense[fin], want[fin], rtol=1e-8)
-    np.testing.assert_allclose(it[fin], want[fin], rtol=1e-8)
+    for mu in (dense, it, alias):  # the deprecated alias still works
+        np.testing.assert_array_equal(np.isinf(mu), np.isinf(want))
+        np.testing.assert_allclose(mu[fin], want[fin], rtol=1e-8)
 
 
 def test_auto_picks_the_iterative_method_above_the_dense_limit(monkeypatch):
@@ -330,6 +331,6 @@ def test_mfpt_traces_once_per_shape(cases):
     for (P, terminal, target), tol in zip(cases[:3], (1e-9, 1e-10, 1e-11), strict=True):
         mdp = chain_mdp(P, terminal, K=K_RAND + 1)  # a shape no other test uses
         mj.mfpt(
-            mdp, zeros_policy(S_RAND), jnp.asarray(target), method="iterative", tol=tol
+            mdp, zeros_policy(S_RAND), jnp.asarray(target), method="block_gs", tol=tol
         )
     assert fn._cache_size() == before + 1

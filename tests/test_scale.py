@@ -1,9 +1,10 @@
 """Large-S machinery at small sizes against independent oracles.
 
 Exact reachability (pointer doubling + BFS steps), the block Gauss-Seidel chain
-solve, the "iterative" MFPT method, the column-layout backups and the windowed
-Gauss-Seidel sweep, each checked against plain Python/NumPy/SciPy written from the
-definitions (conftest.py) or against the straightforward code path they replace.
+solve, the "block_gs" and "jacobi" MFPT methods, the column-layout backups and the
+windowed Gauss-Seidel sweep, each checked against plain Python/NumPy/SciPy written
+from the definitions (conftest.py) or against the straightforward code path they
+replace.
 """
 
 import functools
@@ -213,7 +214,7 @@ def chain_mdp(P, K=K):
     )
 
 
-@pytest.mark.parametrize("method", ["iterative", "jacobi"])
+@pytest.mark.parametrize("method", ["block_gs", "jacobi"])
 def test_iterative_mfpt_matches_scipy_with_the_exact_inf_pattern(method):
     for P, target in trap_chains(seed=5):
         mdp = chain_mdp(P)
@@ -236,7 +237,7 @@ def test_iterative_mfpt_on_slippery_grids_matches_scipy(shape, slip):
     target = np.arange(env.num_states) == env.goal
     policy = np.argmax(oracle_q(P, R, terminal, 0.95, vstar), 1)
     mu = np.asarray(
-        mj.mfpt(mdp, jnp.asarray(policy, jnp.int32), env.goal, method="iterative")
+        mj.mfpt(mdp, jnp.asarray(policy, jnp.int32), env.goal, method="block_gs")
     )
     Pc = absorbing(chain_of(P, policy), target)
     want = oracle_mfpt(Pc, target)
@@ -253,10 +254,10 @@ def test_iterative_mfpt_under_jit_and_vmap_equals_a_loop():
     targets = jnp.stack([jnp.asarray(t) for _, t in cases])
     batch = jax.tree.map(lambda *x: jnp.stack(x), *mdps)
     pol = jnp.zeros((4, S), jnp.int32)
-    f = jax.jit(jax.vmap(functools.partial(mj.mfpt, method="iterative")))
+    f = jax.jit(jax.vmap(functools.partial(mj.mfpt, method="block_gs")))
     got = np.asarray(f(batch, pol, targets))
     for i, m in enumerate(mdps):
-        want = np.asarray(mj.mfpt(m, pol[i], targets[i], method="iterative"))
+        want = np.asarray(mj.mfpt(m, pol[i], targets[i], method="block_gs"))
         np.testing.assert_array_equal(np.isinf(got[i]), np.isinf(want))
         fin = np.isfinite(want)
         np.testing.assert_allclose(got[i][fin], want[fin], rtol=1e-9)
