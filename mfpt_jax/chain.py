@@ -180,7 +180,8 @@ def almost_sure(next_state, prob, target):
     """States that enter `target` with probability 1 (target included): bool [S].
 
     Let B be the states with no path to the target; a state reaches the target
-    almost surely iff it has no path into B that avoids the target (DESIGN.md §4).
+    almost surely iff it has no path into B that avoids the target (docs/design.md,
+    "MFPT and unreachable states").
     """
     return almost_sure_levels(next_state, prob, target)[0]
 

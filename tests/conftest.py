@@ -1,9 +1,9 @@
 """Test configuration and independent NumPy/SciPy oracles.
 
-Everything below is written from the definitions in DESIGN.md section 4, in plain
-NumPy/SciPy and Python loops, without importing the library's solvers, so the tests
-compare the library against something it cannot share a bug with. Test modules
-import the helpers with `from conftest import ...`.
+Everything below is written from the definitions in docs/design.md ("Semantics"),
+in plain NumPy/SciPy and Python loops, without importing the library's solvers, so
+the tests compare the library against something it cannot share a bug with. Test
+modules import the helpers with `from conftest import ...`.
 """
 
 from __future__ import annotations

@@ -75,7 +75,8 @@ def test_mfpt_on_an_open_grid_under_the_optimal_policy_is_the_king_move_distance
 
 
 def trap_chain():
-    """A hand-made chain with every case of DESIGN.md section 4.
+    """A hand-made chain with every case of docs/design.md, "MFPT and unreachable
+    states".
 
     0 target; 1 -> 0; 2 -> {1, 2} (self-loop, sure); 3 absorbing trap;
     4 -> {0, 3} (hits with prob 1/2); 5 <-> 6 closed class; 7 -> {5, 2};
