@@ -9,6 +9,9 @@ mfpt-jax summary results/sweep.jsonl --format markdown
 
 Usage errors (bad flags, output paths that cannot be written, input files that
 are missing) are found before any compute and reported in one line, exit status 2.
+demo, train and sweep first raise XLA:CPU's small-while-loop limit
+(`mfpt_jax.agents.fast_cpu_loops`: the same results, faster loops); --default-xla
+leaves it.
 """
 
 from __future__ import annotations
@@ -49,15 +52,53 @@ Start with `mfpt-jax demo`; every subcommand has its own --help."""
 # -- world and budget ----------------------------------------------------------
 
 
-def _world_args(p, default_size=None, single=True):
-    g = p.add_argument_group("world")
-    if single:
-        g.add_argument(
+def _named_world_args(g, map_flag=False):
+    """--movingai, --dyna-maze, --gym (and --map), at most one of them."""
+    x = g.add_mutually_exclusive_group()
+    if map_flag:
+        x.add_argument(
             "--map",
             metavar="FILE",
             help="ASCII map file: '#' obstacle, '.' free, 'S' start, 'G' goal "
             "(3D: layers separated by blank lines)",
         )
+    x.add_argument(
+        "--movingai",
+        type=_args.movingai,
+        metavar="MAP[:SCEN[:I]]",
+        help="Moving AI benchmark problem I (default 0) of SCEN (default "
+        "MAP.scen): 8 moves, no corner cutting, octile costs, gamma 1 unless "
+        "--gamma; the bundled arena.map works by name",
+    )
+    x.add_argument(
+        "--dyna-maze",
+        type=_args.positive,
+        metavar="SCALE",
+        help="Sutton & Barto's Dyna maze, each cell a SCALE x SCALE block "
+        "(1: Example 8.1); gamma 0.95 unless --gamma",
+    )
+    x.add_argument(
+        "--gym",
+        metavar="ID",
+        help="a Gymnasium toy-text env, e.g. FrozenLake-v1 (needs the gym extra: "
+        "pip install 'mfpt-jax[gym]')",
+    )
+
+
+def _gamma_arg(g):
+    g.add_argument(
+        "--gamma",
+        type=float,
+        default=None,
+        help="discount (default: the world's: 0.95 for --dyna-maze, 1 for "
+        "--movingai, else 0.99)",
+    )
+
+
+def _world_args(p, default_size=None, single=True):
+    g = p.add_argument_group("world")
+    _named_world_args(g, map_flag=single)
+    if single:
         g.add_argument(
             "--size",
             type=_args.size,
@@ -87,7 +128,7 @@ def _world_args(p, default_size=None, single=True):
         default=0.0,
         help="probability that a random action replaces the chosen one (default 0)",
     )
-    g.add_argument("--gamma", type=float, default=0.99, help="discount (default 0.99)")
+    _gamma_arg(g)
     g.add_argument(
         "--dtype",
         choices=("float32", "float64"),
@@ -123,7 +164,7 @@ def _budget_args(p, timing_default=1):
     )
 
 
-def _devices_arg(p, default=None) -> None:
+def _process_args(p, default=None) -> None:
     what = (
         f"default {default}, the cores of this machine"
         if default
@@ -137,6 +178,30 @@ def _devices_arg(p, default=None) -> None:
         help=f"split the seeds over N host CPU devices (N cores; {what}); "
         "results are the same for any N",
     )
+    p.add_argument(
+        "--default-xla",
+        action="store_true",
+        help="leave XLA:CPU's small-while-loop limit at its default; without "
+        "it the limit is raised (mfpt_jax.agents.fast_cpu_loops: the same "
+        "results, 1.5-3x faster learner loops)",
+    )
+
+
+def _use_fast_cpu_loops(args) -> None:
+    """`agents.fast_cpu_loops()` for the commands that train, unless
+    --default-xla; a no-op (no warning) once JAX's backend has started, as when
+    `main` is called from a live session."""
+    if not hasattr(args, "default_xla"):
+        return
+    args.fast_cpu_loops = False
+    if not args.default_xla:
+        import warnings
+
+        from mfpt_jax import agents
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            args.fast_cpu_loops = agents.fast_cpu_loops()
 
 
 def _use_cpu_devices(n) -> None:
@@ -199,8 +264,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="comma list (default all five)",
     )
     d.add_argument("--slip", type=float, default=0.0, help="slip probability")
+    w = d.add_argument_group("world (default: the block world of --size)")
+    _named_world_args(w)
+    _gamma_arg(w)
     d.add_argument("--quiet", action="store_true", help="no progress bar or lines")
-    _devices_arg(d, default=os.cpu_count() or 1)
+    _process_args(d, default=os.cpu_count() or 1)
     d.set_defaults(func=cmd_demo)
 
     t = sub.add_parser(
@@ -224,7 +292,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="also write the results as JSON ('-': to stdout, the report then "
         "goes to stderr)",
     )
-    _devices_arg(t)
+    _process_args(t)
     _args.add_agent_flags(t)
     t.set_defaults(func=cmd_train)
 
@@ -272,7 +340,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _budget_args(s)
     s.add_argument("--quiet", action="store_true", help="no progress bar or lines")
-    _devices_arg(s)
+    _process_args(s)
     _args.add_agent_flags(s)
     s.set_defaults(func=cmd_sweep)
 
@@ -319,6 +387,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    _use_fast_cpu_loops(args)  # before any JAX computation
     if not getattr(args, "func", None):
         parser.print_help()
         return 2

@@ -20,9 +20,10 @@ def test_help_of_every_subcommand_explains_itself(capsys):
     for word in ("demo", "train", "sweep", "plot", "summary", "iterations", "MFPT"):
         assert word in top
     for sub, words in {
-        "demo": ("--out", "results/demo", "--seeds"),
-        "train": ("--size", "--algorithm", "example"),
-        "sweep": ("--sizes", "--results", "resume", "kill -9", "--config", "at once"),
+        "demo": ("--out", "results/demo", "--seeds", "--dyna-maze", "--gym"),
+        "train": ("--size", "--algorithm", "example", "--movingai", "--gamma"),
+        "sweep": ("--sizes", "--results", "resume", "kill -9", "--config", "at once")
+        + ("--movingai", "--dyna-maze", "--gym"),
         "plot": ("results", "--out", "summary.csv", "read only"),
         "summary": ("--format", "markdown", "latex", "csv", "--by"),
     }.items():
@@ -156,5 +157,7 @@ def test_train_on_two_cpu_devices_gives_the_one_device_result(tmp_path):
         assert out.returncode == 0, out.stderr[-2000:]
         written = json.loads(path.read_text())
         assert written["devices"] == int(n)
+        assert written["fast_cpu_loops"] is True  # the CLI's default
+        assert "xla_cpu_small_while_loop_byte_threshold" in written["xla_flags"]
         runs.append(written["runs"])
     assert runs[0] == runs[1] and len(runs[0]) == 3
