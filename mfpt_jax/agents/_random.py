@@ -3,10 +3,10 @@
 Every random number a run uses is a pure function of (run key, iteration index,
 slot): the pair of 32-bit words of iteration i, slot j is
 threefry2x32(run_key, (i, j)). A block of iterations draws all its words in one
-vectorised call before its loop (docs/design.md, "Facts measured on this machine": a key split per step is ~70x
-slower), and because the words do not depend on how the run is cut into blocks,
-a run evaluated every 1000 iterations and the same run timed without evaluation
-follow the same trajectory.
+vectorised call before its loop (a key split per step is ~70x slower: see
+docs/design.md, "Facts measured on this machine"), and because the words do not
+depend on how the run is cut into blocks, a run evaluated every 1000 iterations
+and the same run timed without evaluation follow the same trajectory.
 """
 
 from __future__ import annotations
