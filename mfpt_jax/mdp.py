@@ -417,9 +417,15 @@ def _undiscounted_split(terminal, nxt, prob, b):
     # Three seeds at once: rewards != 0, > 0, < 0. With R1 = "can reach the
     # seed", a state sees the seed only finitely often iff it reaches ~R1 almost
     # surely, i.e. (chain.almost_sure) it is not in R3 = reaches(~R2, blocked=~R1)
-    # with R2 = reaches(~R1). One traced `reaches`, run in three stages.
+    # with R2 = reaches(~R1). Three `reaches` per stage, three stages. (Not a vmap
+    # of `reaches`: checkify rejects batched while loops, and `checked=True` runs
+    # this under checkify.)
     seeds = jnp.stack([b != 0, b > 0, b < 0])
-    reach = jax.vmap(chain.reaches, in_axes=(None, None, 0, 0))
+
+    def reach(n, p, seed, blocked):
+        return jnp.stack(
+            [chain.reaches(n, p, seed[j], blocked[j]) for j in range(seed.shape[0])]
+        )
 
     def stage(i, r):
         seed = jnp.where(i == 0, seeds, ~r[jnp.maximum(i - 1, 0)])
