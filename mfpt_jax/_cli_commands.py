@@ -314,9 +314,11 @@ def _sweep_cells(args):
 def cmd_sweep(args) -> int:
     import hashlib
 
+    from mfpt_jax import _cli_ray
     from mfpt_jax import experiments as ex
 
     _use_dtype(args)
+    executor = _cli_ray.from_cli_args(args)  # usage errors before any compute
     cells, results, sf = _sweep_cells(args)
     if args.dtype is not None:
         cells = [dataclasses.replace(c, dtype=args.dtype) for c in cells]
@@ -337,10 +339,14 @@ def cmd_sweep(args) -> int:
         + (f" (sweep file copied to {copy})" if sf is not None else ""),
         flush=True,
     )
-    rows = ex.run_sweep(cells, results, progress=not args.quiet)
+    status = 0
+    try:
+        rows = ex.run_sweep(cells, results, progress=not args.quiet, executor=executor)
+    except _cli_ray.SweepError as e:  # reported on stderr; the others are stored
+        rows, status = e.rows, 1
     print()
     print(format_table(ex.summarize(rows), by=("algorithm", "num_states")))
-    return 0
+    return status
 
 
 def _load_rows(path):

@@ -4,6 +4,7 @@ mfpt-jax demo                       # five algorithms, 8 seeds, table + figures
 mfpt-jax train --size 20x20 --algorithm mfpt_q --seeds 4 --plan-every 400
 mfpt-jax sweep --sizes 10x10,20x20 --seeds 8 --results results/sweep.jsonl
 mfpt-jax sweep --config sweep.toml  # worlds x algorithms x configs x seeds
+mfpt-jax sweep --sizes 30x30 --ray auto  # cells as tasks on a Ray cluster
 mfpt-jax plot results/sweep.jsonl --out results/plots
 mfpt-jax summary results/sweep.jsonl --format markdown
 
@@ -17,6 +18,7 @@ import argparse
 import os
 import sys
 
+from mfpt_jax import _cli_ray
 from mfpt_jax import _cliargs as _args
 from mfpt_jax._cli_commands import (
     cmd_demo,
@@ -273,6 +275,7 @@ def build_parser() -> argparse.ArgumentParser:
     _budget_args(s)
     s.add_argument("--quiet", action="store_true", help="no progress bar or lines")
     _devices_arg(s)
+    _cli_ray.add_cli_args(s)
     _args.add_agent_flags(s)
     s.set_defaults(func=cmd_sweep)
 

@@ -270,6 +270,7 @@ def run_sweep(
     fns=None,
     wait: bool = True,
     poll_s: float = 0.5,
+    executor=None,
 ) -> list[dict]:
     """Runs every cell not yet in `results`, appending each as it finishes.
 
@@ -285,6 +286,9 @@ def run_sweep(
         (for tests and custom learners).
       wait: wait for cells other sweeps are computing (else return without them).
       poll_s: seconds between looks at cells claimed by other sweeps.
+      executor: where the cells run: None here, one after another; a
+        `ray_sweep.RayExecutor` as Ray tasks (this process still appends every
+        row; failed cells raise `ray_sweep.SweepError` once the others are done).
 
     Returns:
       The stored rows of these cells (old and new), in file order.
@@ -293,6 +297,10 @@ def run_sweep(
     keys = [c.key for c in cells]
     if len(set(keys)) != len(keys):
         raise ValueError("cells must be distinct: two cells have the same config")
+    if executor is not None:
+        return executor.run(
+            cells, store, progress=progress, fns=fns, wait=wait, poll_s=poll_s
+        )
     claims = Claims(store.path)
 
     def missing(c, k, done):

@@ -1,0 +1,444 @@
+"""Sweeps on a Ray cluster: the cells of `run_sweep` as Ray tasks (`[ray]` extra).
+
+    from mfpt_jax.experiments import grid, random_grid, run_sweep
+    from mfpt_jax.experiments.ray_sweep import RayExecutor
+
+    cells = grid(["q_learning", "mfpt_q"], [random_grid((30, 30))], seeds=range(8),
+                 max_iterations=200_000, eval_every=1000)
+    run_sweep(cells, "results/sweep.jsonl", executor=RayExecutor("auto"))
+
+or `mfpt-jax sweep ... --ray [ADDRESS]`. Without an address a Ray instance is
+started on this machine, listening on the loopback interface only; `auto` joins
+the cluster this machine belongs to (`ray start`), `host:port` the cluster whose
+head is there.
+
+The process that calls `run_sweep` (the driver) stays the only writer of the
+results file, which stays the one source of truth: it claims each cell (as local
+sweeps do, so Ray and local sweeps may share a file), submits the cell's missing
+seeds as one task (or one task per `seeds_per_task` seeds), and appends the rows
+a task returns as soon as it finishes (`ray.wait`), in one atomic append. Tasks
+return rows and write nothing. Killing the driver at any moment loses the tasks
+in flight only; rerunning resumes.
+
+Faults: a task whose worker process dies (SIGKILL, the out-of-memory killer, a
+lost node) is retried by Ray up to `max_retries` times; it returned nothing the
+first time, so every row is stored once. A task that raises (a bad config) is
+not retried (`retry_exceptions=False`): its error goes to stderr as it arrives,
+the other cells go on, and at the end `SweepError` lists every failed cell.
+
+Resources: each task asks Ray for `cpus_per_task` CPUs (and `gpus_per_task`
+GPUs) and runs with `XLA_FLAGS=--xla_force_host_platform_device_count=N` (N =
+`cpus_per_task`) in its runtime environment, so `train_batch` splits its seeds
+over N host devices; JAX's x64 mode is the driver's (`JAX_ENABLE_X64`), so cell
+keys agree. Compiled programs are reused across tasks: Ray keeps a job's worker
+processes alive between tasks with the same runtime environment (CPU tasks run
+any number of times per worker by default), and JAX caches compiled programs
+per process, so a worker compiles each (algorithm, world shape) once. GPU tasks
+get a fresh worker per task by default in Ray (`max_calls=1`); pass
+`task_options={"max_calls": 0}` to keep them when each node has one GPU.
+
+Every node needs the same mfpt-jax (and jax) as the driver: a task whose rows
+carry another cell key (another library version or dtype) is reported as failed
+and nothing of it is stored.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import os
+import platform
+import re
+import sys
+import threading
+import time
+import traceback
+from collections import deque
+
+from mfpt_jax.experiments.claims import HEARTBEAT_S, Claims
+from mfpt_jax.experiments.progress import Progress
+from mfpt_jax.experiments.sweep import Cell, run_cell
+
+_EXTRA = "pip install 'mfpt-jax[ray]'"
+# Ray gives a node the loopback address (and binds its servers there) when this
+# is "0"; it is read when ray is imported and by the node's processes.
+_LOOPBACK_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
+
+
+def _import_ray():
+    try:
+        import ray
+    except ImportError as e:
+        raise ImportError(
+            f"sweeps on Ray need the 'ray' extra: {_EXTRA} (or pip install ray)"
+        ) from e
+    return ray
+
+
+class SweepError(RuntimeError):
+    """Some cells failed; the others are stored.
+
+    Attributes:
+      failures: one dict per failed task: label, key, seeds, error.
+      rows: the stored rows of the sweep's cells, as `run_sweep` returns them.
+    """
+
+    def __init__(self, failures, rows):
+        self.failures, self.rows = list(failures), rows
+        lines = [f"{len(self.failures)} task(s) failed:"] + [
+            f"  {f['label']} seeds {list(f['seeds'])}: {f['error']}"
+            for f in self.failures
+        ]
+        super().__init__("\n".join(lines))
+
+
+@contextlib.contextmanager
+def _loopback():
+    """Yields ray, with Ray giving this process's node the loopback address
+    (Ray otherwise swaps 127.0.0.1 for the machine's routable address)."""
+    saved = os.environ.get(_LOOPBACK_ENV)
+    os.environ[_LOOPBACK_ENV] = "0"  # before the import: ray reads it then
+    consts = flag = None
+    try:
+        ray = _import_ray()
+        consts = getattr(getattr(ray, "_private", None), "ray_constants", None)
+        flag = getattr(consts, "ENABLE_RAY_CLUSTER", None)
+        if flag is not None:  # ray was imported earlier: set what it read
+            consts.ENABLE_RAY_CLUSTER = False
+        yield ray
+    finally:
+        if flag is not None:
+            consts.ENABLE_RAY_CLUSTER = flag
+        if saved is None:
+            os.environ.pop(_LOOPBACK_ENV, None)
+        else:
+            os.environ[_LOOPBACK_ENV] = saved
+
+
+def _is_loopback(address: str) -> bool:
+    host = address.removeprefix("ray://").rsplit(":", 1)[0]
+    return host in ("localhost", "[::1]") or host.startswith("127.")
+
+
+def start_local(num_cpus: int | None = None, **init_kwargs):
+    """Starts a Ray instance on this machine, reachable only through loopback.
+
+    Args:
+      num_cpus: CPUs Ray may schedule (default: all cores).
+      init_kwargs: more `ray.init` arguments.
+
+    Returns:
+      `ray.init`'s context; `.address_info["gcs_address"]` is its address
+      (127.0.0.1:PORT), which other processes on this machine may join.
+    """
+    with _loopback() as ray:
+        kw = {"include_dashboard": False, **init_kwargs}
+        ctx = ray.init(num_cpus=num_cpus, **kw)
+    address = ctx.address_info.get("gcs_address", "")
+    if not _is_loopback(address):
+        print(f"[sweep] warning: this Ray listens on {address}", file=sys.stderr)
+    return ctx
+
+
+def _run_task(cell: Cell, seeds, fns):
+    """One task: the rows of `seeds` of `cell` (runs in a Ray worker)."""
+    import jax
+
+    t0 = time.perf_counter()
+    rows = run_cell(dataclasses.replace(cell, seeds=tuple(seeds)), fns=fns)
+    return {
+        "rows": rows,
+        "pid": os.getpid(),
+        "node": platform.node(),
+        "devices": jax.device_count(),
+        "wall_s": time.perf_counter() - t0,
+    }
+
+
+@dataclasses.dataclass
+class _Task:
+    cell: Cell
+    key: str
+    seeds: tuple
+    submitted: float
+
+
+@dataclasses.dataclass
+class RayExecutor:
+    """Runs `run_sweep`'s cells as Ray tasks (pass it as `executor=`).
+
+    Attributes:
+      address: None starts a local instance (loopback only, shut down at the
+        end); "auto", "host:port" or "ray://host:port" joins a cluster. If this
+        process is already connected to Ray, that connection is used as is.
+      num_cpus: CPUs of the local instance (default: all cores).
+      cpus_per_task: CPUs a task asks for, and host devices its JAX uses, >= 1.
+      gpus_per_task: GPUs a task asks for, >= 0.
+      seeds_per_task: seeds per task (None: a cell's missing seeds, one task).
+      max_retries: reruns of a task whose worker died, >= 0.
+      max_in_flight: tasks submitted and not yet stored (None: twice the tasks
+        the cluster can run at once).
+      init_kwargs: more `ray.init` arguments.
+      task_options: more options of the Ray task (e.g. {"max_calls": 0}).
+
+    After a run, `tasks` holds one dict per finished task (label, seeds, pid,
+    node, devices, wall_s in the task, latency_s from submission to storage,
+    error) and `append_s`/`appended_rows` the driver's time spent appending.
+    """
+
+    address: str | None = None
+    num_cpus: int | None = None
+    cpus_per_task: int = 1
+    gpus_per_task: float = 0
+    seeds_per_task: int | None = None
+    max_retries: int = 3
+    max_in_flight: int | None = None
+    init_kwargs: dict = dataclasses.field(default_factory=dict)
+    task_options: dict = dataclasses.field(default_factory=dict)
+
+    def __post_init__(self):
+        for name, low in (("cpus_per_task", 1), ("max_retries", 0)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < low:
+                raise ValueError(f"{name} must be an int >= {low}, got {v!r}")
+        for name in ("num_cpus", "seeds_per_task", "max_in_flight"):
+            v = getattr(self, name)
+            if v is not None and (isinstance(v, bool) or not isinstance(v, int)):
+                raise ValueError(f"{name} must be None or an int >= 1, got {v!r}")
+            if v is not None and v < 1:
+                raise ValueError(f"{name} must be None or an int >= 1, got {v!r}")
+        g = self.gpus_per_task
+        if isinstance(g, bool) or not isinstance(g, int | float) or not g >= 0:
+            raise ValueError(f"gpus_per_task must be a number >= 0, got {g!r}")
+        if self.address is not None:
+            check_address(self.address)
+        if self.num_cpus is not None and self.address is not None:
+            raise ValueError("num_cpus is for a local instance (address=None)")
+        _import_ray()  # fail before any compute if ray is missing
+        self.tasks, self.append_s, self.appended_rows = [], 0.0, 0
+
+    # -- Ray -------------------------------------------------------------------
+
+    def _connect(self, ray) -> bool:
+        """Connects (or starts a local instance); True if we must shut down."""
+        if ray.is_initialized():
+            return False
+        if self.address is None:
+            start_local(self.num_cpus, **self.init_kwargs)
+        elif _is_loopback(self.address):  # an instance of start_local
+            with _loopback():
+                ray.init(address=self.address, **self.init_kwargs)
+        else:
+            ray.init(address=self.address, **self.init_kwargs)
+        return True
+
+    def _remote(self, ray):
+        import jax
+
+        env = dict((self.task_options.get("runtime_env") or {}).get("env_vars", {}))
+        flag = f"--xla_force_host_platform_device_count={self.cpus_per_task}"
+        env["XLA_FLAGS"] = " ".join(filter(None, [env.get("XLA_FLAGS"), flag]))
+        env["JAX_ENABLE_X64"] = "1" if jax.config.jax_enable_x64 else "0"
+        opts = {**self.task_options}
+        opts["runtime_env"] = {**opts.get("runtime_env", {}), "env_vars": env}
+        return ray.remote(_run_task).options(
+            num_cpus=self.cpus_per_task,
+            num_gpus=self.gpus_per_task,
+            max_retries=self.max_retries,
+            retry_exceptions=False,
+            **opts,
+        )
+
+    def _slots(self, ray) -> int:
+        if self.max_in_flight is not None:
+            return self.max_in_flight
+        res = ray.cluster_resources()
+        n = res.get("CPU", 1) // self.cpus_per_task
+        if self.gpus_per_task:
+            n = min(n, res.get("GPU", 0) // self.gpus_per_task)
+        return max(2 * int(n), 1)
+
+    def _chunks(self, seeds):
+        k = self.seeds_per_task or len(seeds)
+        return [tuple(seeds[i : i + k]) for i in range(0, len(seeds), k)]
+
+    # -- the sweep -------------------------------------------------------------
+
+    def run(self, cells, store, *, progress=True, fns=None, wait=True, poll_s=0.5):
+        """`run_sweep` on Ray (called by it with `executor=self`)."""
+        ray = _import_ray()
+        own = self._connect(ray)
+        try:
+            self._sweep(ray, cells, store, progress, fns, wait, poll_s)
+        finally:
+            if own:
+                ray.shutdown()
+        wanted = {c.key for c in cells}
+        rows = [r for r in store.load() if r.get("key") in wanted]
+        failures = [t for t in self.tasks if t["error"]]
+        if failures:
+            err = SweepError(failures, rows)
+            print(f"[sweep] {err}", file=sys.stderr, flush=True)
+            raise err
+        return rows
+
+    def _sweep(self, ray, cells, store, progress, fns, wait, poll_s):
+        self.tasks, self.append_s, self.appended_rows = [], 0.0, 0
+        claims = Claims(store.path)
+        remote = self._remote(ray)
+        done = store.done()
+        pending = deque(
+            (c, c.key) for c in cells if any((c.key, s) not in done for s in c.seeds)
+        )
+        size = {k: c.size(sum((k, s) not in done for s in c.seeds)) for c, k in pending}
+        bar = Progress(
+            len(cells),
+            len(cells) - len(pending),
+            weight=sum(size.values()),
+            enabled=progress,
+        )
+        say = (
+            bar.note if progress else (lambda m: print(f"[sweep] {m}", file=sys.stderr))
+        )
+        if pending and len(pending) < len(cells):
+            say(
+                f"resuming: {len(cells) - len(pending)}/{len(cells)} cells already "
+                f"in {store.path}"
+            )
+        flying, left, failed, held = {}, {}, set(), set()
+        stop = threading.Event()
+        beat = threading.Thread(target=_heartbeat, args=(claims, held, stop))
+        beat.daemon = True
+        beat.start()
+        told = False
+
+        def fill():
+            mine, skipped, slots = [], deque(), self._slots(ray)
+            while pending and len(flying) + len(mine) < slots:
+                c, k = pending.popleft()
+                (mine if claims.try_claim(k) else skipped).append((c, k))
+            pending.extendleft(reversed(skipped))
+            if not mine:
+                return
+            held.update(k for _, k in mine)
+            now = store.done()  # after claiming: another sweep may have stored some
+            for c, k in mine:
+                seeds = [s for s in c.seeds if (k, s) not in now]
+                if not seeds:  # stored by another sweep meanwhile
+                    finish(c, k, ran=False)
+                    continue
+                left[k] = 0
+                for chunk in self._chunks(seeds):
+                    ref = remote.remote(c, chunk, fns)
+                    flying[ref] = _Task(c, k, chunk, time.perf_counter())
+                    left[k] += 1
+
+        def finish(c, k, ran):
+            claims.release(k)
+            held.discard(k)
+            ok = ran and k not in failed
+            if not ok:
+                bar.weight -= size[k]
+            label = c.label() + (" FAILED" if k in failed else "")
+            bar.update(label, size[k] if ok else 0.0, ran=ran)
+
+        def collect(ref):
+            t = flying.pop(ref)
+            info = {"label": t.cell.label(), "key": t.key, "seeds": t.seeds}
+            info.update(pid=None, node=None, devices=None, wall_s=None, error=None)
+            try:
+                out = ray.get(ref)
+                bad = {r["key"] for r in out["rows"]} - {t.key}
+                if bad or sorted(r["seed"] for r in out["rows"]) != sorted(t.seeds):
+                    raise RuntimeError(
+                        f"the worker computed key(s) {sorted(bad)} for cell {t.key} "
+                        "(is the same mfpt-jax installed on every node?)"
+                    )
+            except Exception as e:  # noqa: BLE001 - reported, the sweep goes on
+                info["error"] = _describe(e)
+                failed.add(t.key)
+                say(f"FAILED {info['label']} seeds {list(t.seeds)}: {info['error']}")
+                print(_details(e), file=sys.stderr, flush=True)
+            else:  # the driver's I/O errors are not the task's: they stop the sweep
+                t0 = time.perf_counter()
+                store.append(out["rows"])
+                self.append_s += time.perf_counter() - t0
+                self.appended_rows += len(out["rows"])
+                info.update({k: out[k] for k in ("pid", "node", "devices", "wall_s")})
+            info["latency_s"] = time.perf_counter() - t.submitted
+            self.tasks.append(info)
+            left[t.key] -= 1
+            if not left[t.key]:
+                finish(t.cell, t.key, ran=True)
+
+        try:
+            while pending or flying:
+                fill()
+                if not flying:
+                    if not pending:
+                        break
+                    if not wait:
+                        say(f"{len(pending)} cells left to other sweeps (wait=False)")
+                        break
+                    if not told:
+                        say(f"waiting for {len(pending)} cells claimed by other sweeps")
+                        told = True
+                    time.sleep(poll_s)
+                    continue
+                ready, _ = ray.wait(list(flying), num_returns=1, timeout=max(poll_s, 1))
+                for ref in ready:
+                    collect(ref)
+        finally:
+            stop.set()
+            for ref in flying:  # interrupted: stop what this driver started
+                with contextlib.suppress(Exception):
+                    ray.cancel(ref, force=True)
+            for k in list(held):
+                claims.release(k)
+            bar.close()
+
+
+def _heartbeat(claims, held, stop):
+    """Touches the claims this driver holds, as `Claims.hold` does for one."""
+    while not stop.wait(HEARTBEAT_S):
+        for k in list(held):
+            with contextlib.suppress(OSError):
+                os.utime(os.path.join(claims.dir, k))
+
+
+def _describe(e) -> str:
+    """One line: the task's own exception if it raised, else Ray's error."""
+    cause = getattr(e, "cause", None)
+    err = cause if isinstance(cause, BaseException) else e
+    text = " ".join(str(err).split())
+    if len(text) > 300:
+        text = text[:297] + "..."
+    return f"{type(err).__name__}: {text}"
+
+
+def _details(e) -> str:
+    text = str(e) if getattr(e, "cause", None) is not None else ""
+    return text or "".join(traceback.format_exception(e))
+
+
+# -- addresses ------------------------------------------------------------------
+
+_ADDRESS = re.compile(r"^(ray://)?[A-Za-z0-9_.\-]+:(\d{1,5})$|^\[[0-9a-fA-F:]+\]:\d+$")
+
+
+def check_address(text: str) -> str:
+    """A Ray address: '' (start a local instance), 'auto', 'host:port' or
+    'ray://host:port'; ValueError otherwise."""
+    if text in ("", "auto") or (
+        isinstance(text, str) and (m := _ADDRESS.match(text)) and _port_ok(m)
+    ):
+        return text
+    raise ValueError(
+        "the Ray address must be 'auto', host:port (a head node's GCS port, e.g. "
+        f"10.0.0.1:6379) or ray://host:port, got {text!r}"
+    )
+
+
+def _port_ok(m) -> bool:
+    port = m.group(2)
+    return port is None or 1 <= int(port) <= 65535
