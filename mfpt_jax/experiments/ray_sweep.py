@@ -28,12 +28,17 @@ the other cells go on, and at the end `SweepError` lists every failed cell.
 
 Resources: each task asks Ray for `cpus_per_task` CPUs (and `gpus_per_task`
 GPUs) and runs with `XLA_FLAGS=--xla_force_host_platform_device_count=N` (N =
-`cpus_per_task`) in its runtime environment, so `train_batch` splits its seeds
-over N host devices; JAX's x64 mode is the driver's (`JAX_ENABLE_X64`), so cell
-keys agree. Compiled programs are reused across tasks: Ray keeps a job's worker
-processes alive between tasks with the same runtime environment (CPU tasks run
-any number of times per worker by default), and JAX caches compiled programs
-per process, so a worker compiles each (algorithm, world shape) once. GPU tasks
+`cpus_per_task`, added to the driver's XLA_FLAGS) in its runtime environment,
+so `train_batch` splits its seeds over N host devices; JAX's x64 mode is the
+driver's (`JAX_ENABLE_X64`), so cell keys agree.
+
+Compiled programs are reused across tasks. This relies on Ray reusing worker
+processes: a job's workers stay alive between tasks with the same runtime
+environment (all tasks of one executor share one), and CPU tasks may run any
+number of times per worker (Ray's default `max_calls=0`); JAX caches compiled
+programs per process, so a worker compiles each (algorithm, world shape, seeds
+per task) once. benchmarks/ray_sweep.py shows it: later tasks of a shape on a
+worker take less time than its first. GPU tasks
 get a fresh worker per task by default in Ray (`max_calls=1`); pass
 `task_options={"max_calls": 0}` to keep them when each node has one GPU.
 
@@ -53,6 +58,7 @@ import sys
 import threading
 import time
 import traceback
+import warnings
 from collections import deque
 
 from mfpt_jax.experiments.claims import HEARTBEAT_S, Claims
@@ -136,7 +142,11 @@ def start_local(num_cpus: int | None = None, **init_kwargs):
         ctx = ray.init(num_cpus=num_cpus, **kw)
     address = ctx.address_info.get("gcs_address", "")
     if not _is_loopback(address):
-        print(f"[sweep] warning: this Ray listens on {address}", file=sys.stderr)
+        warnings.warn(
+            f"this Ray version ignored the loopback setting: it listens on {address}",
+            RuntimeWarning,
+            stacklevel=2,
+        )
     return ctx
 
 
@@ -236,8 +246,10 @@ class RayExecutor:
         import jax
 
         env = dict((self.task_options.get("runtime_env") or {}).get("env_vars", {}))
+        flags = env.get("XLA_FLAGS", os.environ.get("XLA_FLAGS", ""))  # the driver's
+        flags = re.sub(r"--xla_force_host_platform_device_count=\S*", "", flags)
         flag = f"--xla_force_host_platform_device_count={self.cpus_per_task}"
-        env["XLA_FLAGS"] = " ".join(filter(None, [env.get("XLA_FLAGS"), flag]))
+        env["XLA_FLAGS"] = " ".join([*flags.split(), flag])
         env["JAX_ENABLE_X64"] = "1" if jax.config.jax_enable_x64 else "0"
         opts = {**self.task_options}
         opts["runtime_env"] = {**opts.get("runtime_env", {}), "env_vars": env}
