@@ -174,6 +174,11 @@ def main(argv=None):
     )
     p.add_argument("--no-baselines", action="store_true")
     p.add_argument("--timing-repeats", type=int, default=1)
+    p.add_argument(
+        "--report",
+        action="store_true",
+        help="only summarise the cells already in the results file (run nothing)",
+    )
     args = p.parse_args(argv)
     fast = fast_cpu_loops()
     seeds = range(args.seeds or (3 if args.quick else 8))
@@ -203,7 +208,12 @@ def main(argv=None):
             not args.no_baselines,
             args.timing_repeats,
         )
-        got = ex.run_sweep(cells, results)
+        if args.report:
+            wanted = {c.key for c in cells}
+            have = ex.ResultsFile(results).load() if os.path.exists(results) else []
+            got = [r for r in have if r.get("key") in wanted]
+        else:
+            got = ex.run_sweep(cells, results)
         rows += [dict(r, label=label(r), dim=dim) for r in got]
     wall = time.perf_counter() - t0
     summary = ex.summarize(rows, by=("dim", "num_states", "label"))
