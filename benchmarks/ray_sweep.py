@@ -13,12 +13,14 @@ that runs cells compiles the program once; two Ray workers compile it twice, in
 parallel) and warm (the same sweep again; the workers, reused by Ray, compile
 nothing). The warm speed-up from 1 to 2 CPUs is what a long sweep gets (compiles
 are one per worker and shape, amortised over its cells); the cold one includes
-them. Also measured: Ray's overhead per task (ray-1 warm wall minus the time
-spent inside the tasks, per task), the round trip of an empty task, which worker
-ran which task (its first task against its later ones: the compile reuse), and
-the driver's append cost per row (the only serial step of a sweep on N machines):
-`ResultsFile.append` of this sweep's real rows, one row and one cell (S rows) a
-call, to a fresh file, and as timed inside the Ray sweeps.
+them. Also measured: Ray's overhead per task (wall x CPUs minus the time spent
+inside the tasks, per task), how busy Ray kept its CPUs (time inside tasks /
+wall x CPUs), how much slower a task ran beside another than alone (on a loaded
+machine the second CPU is partly not there), the round trip of an empty task,
+which worker ran which task (its first task against its later ones: the compile
+reuse), and the driver's append cost per row (the only serial step of a sweep on
+N machines): `ResultsFile.append` of this sweep's real rows, one row and one
+cell (S rows) a call, to a fresh file, and as timed inside the Ray sweeps.
 
     python benchmarks/ray_sweep.py            # 8 cells of dyna_q on 16x16, 16 seeds
     python benchmarks/ray_sweep.py --quick    # smaller budget
@@ -103,6 +105,9 @@ def _ray_run(cells, folder, n_cpus, ref):
                 "task_pids": [t["pid"] for t in run.tasks],
                 "task_devices": sorted({t["devices"] for t in run.tasks}),
                 "overhead_per_task_s": (wall * n_cpus - inside) / len(run.tasks),
+                # share of the wall x CPUs spent inside tasks: how busy Ray kept
+                # its slots (what carries over to an idle machine)
+                "slots_busy": inside / (wall * n_cpus),
                 "append_per_row_s": run.append_s / max(run.appended_rows, 1),
                 "same_figures_as_local": _figures(rows) == ref,
             }
@@ -201,9 +206,16 @@ def main(argv=None):
     res["ray1_over_local"] = {
         ph: r1[ph]["wall_s"] / local[ph]["wall_s"] for ph in ("cold", "warm")
     }
+    # > 1 when the tasks ran slower side by side than alone: the CPUs were not
+    # there (other processes' load), not a cost of Ray
+    res["task_slowdown_2_vs_1_cpus"] = statistics.mean(
+        r2["warm"]["task_wall_s"]
+    ) / statistics.mean(r1["warm"]["task_wall_s"])
     per_row = res["append"]["one_cell"]["per_row_s"]
     res["driver_rows_per_s"] = 1 / per_row
-    print(json.dumps({k: res[k] for k in ("speedup_1_to_2_cpus", "ray1_over_local")}))
+    keys = ("speedup_1_to_2_cpus", "ray1_over_local", "task_slowdown_2_vs_1_cpus")
+    print(json.dumps({k: res[k] for k in keys}))
+    print("slots busy (warm):", [res["ray"][n]["warm"]["slots_busy"] for n in (1, 2)])
     print(
         f"append: {per_row * 1e3:.2f} ms a row in cells of {a.seeds} "
         f"({res['append']['one_row']['per_row_s'] * 1e3:.2f} ms alone); "

@@ -9,12 +9,8 @@ from __future__ import annotations
 import argparse
 
 from mfpt_jax import _cliargs as _args
-from mfpt_jax.experiments.ray_sweep import (
-    _EXTRA,
-    RayExecutor,
-    SweepError,
-    check_address,
-)
+from mfpt_jax.experiments._ray_support import EXTRA, check_address
+from mfpt_jax.experiments.ray_sweep import RayExecutor, SweepError
 
 __all__ = ["SweepError", "add_cli_args", "from_cli_args"]
 
@@ -38,7 +34,7 @@ def _gpus_arg(text):
 
 def add_cli_args(parser) -> None:
     """The `--ray` flags of `mfpt-jax sweep` (no ray import)."""
-    g = parser.add_argument_group(f"Ray cluster ({_EXTRA})")
+    g = parser.add_argument_group(f"Ray cluster ({EXTRA})")
     g.add_argument(
         "--ray",
         nargs="?",
@@ -108,4 +104,4 @@ def from_cli_args(args):
             max_retries=args.ray_retries,
         )
     except ImportError as e:
-        raise _args.UsageError(f"--ray needs Ray: {_EXTRA}") from e
+        raise _args.UsageError(f"--ray needs Ray: {EXTRA}") from e

@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 from pathlib import Path
 
@@ -231,6 +232,33 @@ def test_a_failing_cell_is_reported_not_retried_and_the_others_are_stored(
     assert ("q_learning", 16) not in stored and len(stored) == 5
     bad = [c for c in _calls(log) if c["S"] == 16 and c["algorithm"] == "q_learning"]
     assert len(bad) == 1, "an error raised by the task is not retried"
+
+
+def test_a_cell_another_sweep_holds_is_left_to_it_and_not_computed_again(
+    ray_address, tmp_path
+):
+    path, log = tmp_path / "r.jsonl", tmp_path / "calls.jsonl"
+    cells = _standin_cells(3, algorithms=("mfpt_q",))
+    other = cells[1]
+    claims = ex.Claims(path)
+    assert claims.try_claim(other.key)  # a live process (this one) holds it
+
+    def other_sweep():  # stores the cell, then lets go of it, as sweeps do
+        time.sleep(1.0)
+        ex.ResultsFile(path).append(ex.run_cell(other, fns=make_fns()))
+        claims.release(other.key)
+
+    thread = threading.Thread(target=other_sweep)
+    thread.start()
+    try:
+        rows = ex.run_sweep(
+            cells, path, progress=False, fns=make_fns(log=log), executor=_executor()
+        )
+    finally:
+        thread.join()
+    idents = [(r["key"], r["seed"]) for r in _lines(path)]
+    assert len(idents) == len(set(idents)) == 3 * 4 == len(rows)
+    assert sorted(c["S"] for c in _calls(log)) == [12, 20], "cell 16 not rerun"
 
 
 def test_cli_sweep_with_ray_stores_every_cell_and_rerun_skips_them(

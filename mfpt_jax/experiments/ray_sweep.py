@@ -38,9 +38,9 @@ environment (all tasks of one executor share one), and CPU tasks may run any
 number of times per worker (Ray's default `max_calls=0`); JAX caches compiled
 programs per process, so a worker compiles each (algorithm, world shape, seeds
 per task) once. benchmarks/ray_sweep.py shows it: later tasks of a shape on a
-worker take less time than its first. GPU tasks
-get a fresh worker per task by default in Ray (`max_calls=1`); pass
-`task_options={"max_calls": 0}` to keep them when each node has one GPU.
+worker take less time than its first. GPU tasks get a fresh worker per task by
+default in Ray (`max_calls=1`); pass `task_options={"max_calls": 0}` to keep
+them when each node has one GPU.
 
 Every node needs the same mfpt-jax (and jax) as the driver: a task whose rows
 carry another cell key (another library version or dtype) is reported as failed
@@ -57,28 +57,24 @@ import re
 import sys
 import threading
 import time
-import traceback
-import warnings
 from collections import deque
 
-from mfpt_jax.experiments.claims import HEARTBEAT_S, Claims
+from mfpt_jax.experiments._ray_support import (
+    Stored,
+    check_address,
+    describe,
+    details,
+    heartbeat,
+    import_ray,
+    is_loopback,
+    loopback,
+    start_local,
+)
+from mfpt_jax.experiments.claims import Claims
 from mfpt_jax.experiments.progress import Progress
 from mfpt_jax.experiments.sweep import Cell, run_cell
 
-_EXTRA = "pip install 'mfpt-jax[ray]'"
-# Ray gives a node the loopback address (and binds its servers there) when this
-# is "0"; it is read when ray is imported and by the node's processes.
-_LOOPBACK_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
-
-
-def _import_ray():
-    try:
-        import ray
-    except ImportError as e:
-        raise ImportError(
-            f"sweeps on Ray need the 'ray' extra: {_EXTRA} (or pip install ray)"
-        ) from e
-    return ray
+__all__ = ["RayExecutor", "SweepError", "check_address", "start_local"]
 
 
 class SweepError(RuntimeError):
@@ -96,58 +92,6 @@ class SweepError(RuntimeError):
             for f in self.failures
         ]
         super().__init__("\n".join(lines))
-
-
-@contextlib.contextmanager
-def _loopback():
-    """Yields ray, with Ray giving this process's node the loopback address
-    (Ray otherwise swaps 127.0.0.1 for the machine's routable address)."""
-    saved = os.environ.get(_LOOPBACK_ENV)
-    os.environ[_LOOPBACK_ENV] = "0"  # before the import: ray reads it then
-    consts = flag = None
-    try:
-        ray = _import_ray()
-        consts = getattr(getattr(ray, "_private", None), "ray_constants", None)
-        flag = getattr(consts, "ENABLE_RAY_CLUSTER", None)
-        if flag is not None:  # ray was imported earlier: set what it read
-            consts.ENABLE_RAY_CLUSTER = False
-        yield ray
-    finally:
-        if flag is not None:
-            consts.ENABLE_RAY_CLUSTER = flag
-        if saved is None:
-            os.environ.pop(_LOOPBACK_ENV, None)
-        else:
-            os.environ[_LOOPBACK_ENV] = saved
-
-
-def _is_loopback(address: str) -> bool:
-    host = address.removeprefix("ray://").rsplit(":", 1)[0]
-    return host in ("localhost", "[::1]") or host.startswith("127.")
-
-
-def start_local(num_cpus: int | None = None, **init_kwargs):
-    """Starts a Ray instance on this machine, reachable only through loopback.
-
-    Args:
-      num_cpus: CPUs Ray may schedule (default: all cores).
-      init_kwargs: more `ray.init` arguments.
-
-    Returns:
-      `ray.init`'s context; `.address_info["gcs_address"]` is its address
-      (127.0.0.1:PORT), which other processes on this machine may join.
-    """
-    with _loopback() as ray:
-        kw = {"include_dashboard": False, **init_kwargs}
-        ctx = ray.init(num_cpus=num_cpus, **kw)
-    address = ctx.address_info.get("gcs_address", "")
-    if not _is_loopback(address):
-        warnings.warn(
-            f"this Ray version ignored the loopback setting: it listens on {address}",
-            RuntimeWarning,
-            stacklevel=2,
-        )
-    return ctx
 
 
 def _run_task(cell: Cell, seeds, fns):
@@ -193,7 +137,9 @@ class RayExecutor:
 
     After a run, `tasks` holds one dict per finished task (label, seeds, pid,
     node, devices, wall_s in the task, latency_s from submission to storage,
-    error) and `append_s`/`appended_rows` the driver's time spent appending.
+    error), `append_s`/`appended_rows` the driver's time spent appending, and
+    `driver_s` all its time between waits (reading results, claiming,
+    submitting, storing): the serial part of a sweep.
     """
 
     address: str | None = None
@@ -207,16 +153,17 @@ class RayExecutor:
     task_options: dict = dataclasses.field(default_factory=dict)
 
     def __post_init__(self):
-        for name, low in (("cpus_per_task", 1), ("max_retries", 0)):
+        for name, low, none in [
+            ("cpus_per_task", 1, False),
+            ("max_retries", 0, False),
+            ("num_cpus", 1, True),
+            ("seeds_per_task", 1, True),
+            ("max_in_flight", 1, True),
+        ]:
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < low:
-                raise ValueError(f"{name} must be an int >= {low}, got {v!r}")
-        for name in ("num_cpus", "seeds_per_task", "max_in_flight"):
-            v = getattr(self, name)
-            if v is not None and (isinstance(v, bool) or not isinstance(v, int)):
-                raise ValueError(f"{name} must be None or an int >= 1, got {v!r}")
-            if v is not None and v < 1:
-                raise ValueError(f"{name} must be None or an int >= 1, got {v!r}")
+            if not (none and v is None) and (type(v) is not int or v < low):
+                what = "None or an int" if none else "an int"
+                raise ValueError(f"{name} must be {what} >= {low}, got {v!r}")
         g = self.gpus_per_task
         if isinstance(g, bool) or not isinstance(g, int | float) or not g >= 0:
             raise ValueError(f"gpus_per_task must be a number >= 0, got {g!r}")
@@ -224,8 +171,9 @@ class RayExecutor:
             check_address(self.address)
         if self.num_cpus is not None and self.address is not None:
             raise ValueError("num_cpus is for a local instance (address=None)")
-        _import_ray()  # fail before any compute if ray is missing
+        import_ray()  # fail before any compute if ray is missing
         self.tasks, self.append_s, self.appended_rows = [], 0.0, 0
+        self.driver_s = 0.0
 
     # -- Ray -------------------------------------------------------------------
 
@@ -235,8 +183,8 @@ class RayExecutor:
             return False
         if self.address is None:
             start_local(self.num_cpus, **self.init_kwargs)
-        elif _is_loopback(self.address):  # an instance of start_local
-            with _loopback():
+        elif is_loopback(self.address):  # an instance of start_local
+            with loopback():
                 ray.init(address=self.address, **self.init_kwargs)
         else:
             ray.init(address=self.address, **self.init_kwargs)
@@ -278,7 +226,7 @@ class RayExecutor:
 
     def run(self, cells, store, *, progress=True, fns=None, wait=True, poll_s=0.5):
         """`run_sweep` on Ray (called by it with `executor=self`)."""
-        ray = _import_ray()
+        ray = import_ray()
         own = self._connect(ray)
         try:
             self._sweep(ray, cells, store, progress, fns, wait, poll_s)
@@ -296,9 +244,12 @@ class RayExecutor:
 
     def _sweep(self, ray, cells, store, progress, fns, wait, poll_s):
         self.tasks, self.append_s, self.appended_rows = [], 0.0, 0
+        self.driver_s = 0.0
         claims = Claims(store.path)
         remote = self._remote(ray)
-        done = store.done()
+        store.load()  # a file that is not a results file fails here, before compute
+        stored = Stored(store.path)
+        done = set(stored.refresh())
         pending = deque(
             (c, c.key) for c in cells if any((c.key, s) not in done for s in c.seeds)
         )
@@ -319,7 +270,7 @@ class RayExecutor:
             )
         flying, left, failed, held = {}, {}, set(), set()
         stop = threading.Event()
-        beat = threading.Thread(target=_heartbeat, args=(claims, held, stop))
+        beat = threading.Thread(target=heartbeat, args=(claims, held, stop))
         beat.daemon = True
         beat.start()
         told = False
@@ -333,7 +284,7 @@ class RayExecutor:
             if not mine:
                 return
             held.update(k for _, k in mine)
-            now = store.done()  # after claiming: another sweep may have stored some
+            now = stored.refresh()  # after claiming: another sweep may have stored some
             for c, k in mine:
                 seeds = [s for s in c.seeds if (k, s) not in now]
                 if not seeds:  # stored by another sweep meanwhile
@@ -367,10 +318,10 @@ class RayExecutor:
                         "(is the same mfpt-jax installed on every node?)"
                     )
             except Exception as e:  # noqa: BLE001 - reported, the sweep goes on
-                info["error"] = _describe(e)
+                info["error"] = describe(e)
                 failed.add(t.key)
                 say(f"FAILED {info['label']} seeds {list(t.seeds)}: {info['error']}")
-                print(_details(e), file=sys.stderr, flush=True)
+                print(details(e), file=sys.stderr, flush=True)
             else:  # the driver's I/O errors are not the task's: they stop the sweep
                 t0 = time.perf_counter()
                 store.append(out["rows"])
@@ -385,7 +336,9 @@ class RayExecutor:
 
         try:
             while pending or flying:
+                t0 = time.perf_counter()
                 fill()
+                self.driver_s += time.perf_counter() - t0
                 if not flying:
                     if not pending:
                         break
@@ -398,8 +351,10 @@ class RayExecutor:
                     time.sleep(poll_s)
                     continue
                 ready, _ = ray.wait(list(flying), num_returns=1, timeout=max(poll_s, 1))
+                t0 = time.perf_counter()
                 for ref in ready:
                     collect(ref)
+                self.driver_s += time.perf_counter() - t0
         finally:
             stop.set()
             for ref in flying:  # interrupted: stop what this driver started
@@ -408,49 +363,3 @@ class RayExecutor:
             for k in list(held):
                 claims.release(k)
             bar.close()
-
-
-def _heartbeat(claims, held, stop):
-    """Touches the claims this driver holds, as `Claims.hold` does for one."""
-    while not stop.wait(HEARTBEAT_S):
-        for k in list(held):
-            with contextlib.suppress(OSError):
-                os.utime(os.path.join(claims.dir, k))
-
-
-def _describe(e) -> str:
-    """One line: the task's own exception if it raised, else Ray's error."""
-    cause = getattr(e, "cause", None)
-    err = cause if isinstance(cause, BaseException) else e
-    text = " ".join(str(err).split())
-    if len(text) > 300:
-        text = text[:297] + "..."
-    return f"{type(err).__name__}: {text}"
-
-
-def _details(e) -> str:
-    text = str(e) if getattr(e, "cause", None) is not None else ""
-    return text or "".join(traceback.format_exception(e))
-
-
-# -- addresses ------------------------------------------------------------------
-
-_ADDRESS = re.compile(r"^(ray://)?[A-Za-z0-9_.\-]+:(\d{1,5})$|^\[[0-9a-fA-F:]+\]:\d+$")
-
-
-def check_address(text: str) -> str:
-    """A Ray address: '' (start a local instance), 'auto', 'host:port' or
-    'ray://host:port'; ValueError otherwise."""
-    if text in ("", "auto") or (
-        isinstance(text, str) and (m := _ADDRESS.match(text)) and _port_ok(m)
-    ):
-        return text
-    raise ValueError(
-        "the Ray address must be 'auto', host:port (a head node's GCS port, e.g. "
-        f"10.0.0.1:6379) or ray://host:port, got {text!r}"
-    )
-
-
-def _port_ok(m) -> bool:
-    port = m.group(2)
-    return port is None or 1 <= int(port) <= 65535
