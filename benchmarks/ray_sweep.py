@@ -109,11 +109,14 @@ def _ray_run(cells, folder, n_cpus, ref):
                 # its slots (what carries over to an idle machine)
                 "slots_busy": inside / (wall * n_cpus),
                 "append_per_row_s": run.append_s / max(run.appended_rows, 1),
+                # all the driver's work between waits, per task: the serial part
+                "driver_per_task_s": run.driver_s / len(run.tasks),
                 "same_figures_as_local": _figures(rows) == ref,
             }
             print(
                 f"ray-{n_cpus} {phase}: {wall:.1f} s, "
-                f"{out[phase]['overhead_per_task_s']:.3f} s overhead/task",
+                f"{out[phase]['overhead_per_task_s']:.3f} s overhead/task, driver "
+                f"{out[phase]['driver_per_task_s'] * 1e3:.1f} ms/task",
                 flush=True,
             )
 

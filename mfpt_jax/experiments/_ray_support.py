@@ -69,7 +69,8 @@ def start_local(num_cpus: int | None = None, **init_kwargs):
     """
     with loopback() as ray:
         kw = {"include_dashboard": False, **init_kwargs}
-        ctx = ray.init(num_cpus=num_cpus, **kw)
+        # "local": a new instance, even if this machine runs a cluster (`ray start`)
+        ctx = ray.init(address="local", num_cpus=num_cpus, **kw)
     address = ctx.address_info.get("gcs_address", "")
     if not is_loopback(address):
         warnings.warn(
