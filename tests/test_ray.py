@@ -92,6 +92,7 @@ def _mixed_fns():
     return AgentConfig, train_batch, time_train
 
 
+@pytest.mark.slow  # compiles the real learner twice (here and in a worker)
 def test_ray_sweep_stores_the_rows_of_the_local_sweep_bitwise(ray_address, tmp_path):
     assert ray_address.startswith("127.0.0.1:"), "the local instance is loopback only"
     real = ex.grid(
@@ -137,6 +138,7 @@ _DRIVER = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow  # a second Python process joins the instance
 def test_a_ray_driver_killed_mid_sweep_resumes_with_every_row_once(
     ray_address, tmp_path
 ):

@@ -210,13 +210,18 @@ class RayExecutor:
         )
 
     def _slots(self, ray) -> int:
+        """Tasks to keep in flight (the cluster's size, looked up every 5 s:
+        an autoscaling cluster grows)."""
         if self.max_in_flight is not None:
             return self.max_in_flight
-        res = ray.cluster_resources()
-        n = res.get("CPU", 1) // self.cpus_per_task
-        if self.gpus_per_task:
-            n = min(n, res.get("GPU", 0) // self.gpus_per_task)
-        return max(2 * int(n), 1)
+        now = time.monotonic()
+        if now - getattr(self, "_slots_at", -10.0) >= 5.0:
+            res = ray.cluster_resources()
+            n = res.get("CPU", 1) // self.cpus_per_task
+            if self.gpus_per_task:
+                n = min(n, res.get("GPU", 0) // self.gpus_per_task)
+            self._slots_n, self._slots_at = max(2 * int(n), 1), now
+        return self._slots_n
 
     def _chunks(self, seeds):
         k = self.seeds_per_task or len(seeds)
@@ -247,6 +252,7 @@ class RayExecutor:
         self.driver_s = 0.0
         claims = Claims(store.path)
         remote = self._remote(ray)
+        fns_ref = ray.put(fns)  # pickled once, not once a task
         store.load()  # a file that is not a results file fails here, before compute
         stored = Stored(store.path)
         done = set(stored.refresh())
@@ -292,7 +298,7 @@ class RayExecutor:
                     continue
                 left[k] = 0
                 for chunk in self._chunks(seeds):
-                    ref = remote.remote(c, chunk, fns)
+                    ref = remote.remote(c, chunk, fns_ref)
                     flying[ref] = _Task(c, k, chunk, time.perf_counter())
                     left[k] += 1
 
@@ -305,34 +311,45 @@ class RayExecutor:
             label = c.label() + (" FAILED" if k in failed else "")
             bar.update(label, size[k] if ok else 0.0, ran=ran)
 
-        def collect(ref):
-            t = flying.pop(ref)
-            info = {"label": t.cell.label(), "key": t.key, "seeds": t.seeds}
-            info.update(pid=None, node=None, devices=None, wall_s=None, error=None)
-            try:
-                out = ray.get(ref)
-                bad = {r["key"] for r in out["rows"]} - {t.key}
-                if bad or sorted(r["seed"] for r in out["rows"]) != sorted(t.seeds):
-                    raise RuntimeError(
-                        f"the worker computed key(s) {sorted(bad)} for cell {t.key} "
-                        "(is the same mfpt-jax installed on every node?)"
+        def collect(refs):
+            """Stores the rows of finished tasks in one append (one fsync)."""
+            infos, rows = [], []
+            for ref in refs:
+                t = flying.pop(ref)
+                info = {"label": t.cell.label(), "key": t.key, "seeds": t.seeds}
+                info.update(pid=None, node=None, devices=None, wall_s=None, error=None)
+                try:
+                    out = ray.get(ref)
+                    bad = {r["key"] for r in out["rows"]} - {t.key}
+                    if bad or sorted(r["seed"] for r in out["rows"]) != sorted(t.seeds):
+                        raise RuntimeError(
+                            f"the worker computed key(s) {sorted(bad)} for cell "
+                            f"{t.key} (is the same mfpt-jax installed on every node?)"
+                        )
+                except Exception as e:  # noqa: BLE001 - reported, the sweep goes on
+                    info["error"] = describe(e)
+                    failed.add(t.key)
+                    say(
+                        f"FAILED {info['label']} seeds {list(t.seeds)}: {info['error']}"
                     )
-            except Exception as e:  # noqa: BLE001 - reported, the sweep goes on
-                info["error"] = describe(e)
-                failed.add(t.key)
-                say(f"FAILED {info['label']} seeds {list(t.seeds)}: {info['error']}")
-                print(details(e), file=sys.stderr, flush=True)
-            else:  # the driver's I/O errors are not the task's: they stop the sweep
-                t0 = time.perf_counter()
-                store.append(out["rows"])
-                self.append_s += time.perf_counter() - t0
-                self.appended_rows += len(out["rows"])
-                info.update({k: out[k] for k in ("pid", "node", "devices", "wall_s")})
-            info["latency_s"] = time.perf_counter() - t.submitted
-            self.tasks.append(info)
-            left[t.key] -= 1
-            if not left[t.key]:
-                finish(t.cell, t.key, ran=True)
+                    print(details(e), file=sys.stderr, flush=True)
+                else:
+                    rows.extend(out["rows"])
+                    info.update(
+                        {k: out[k] for k in ("pid", "node", "devices", "wall_s")}
+                    )
+                infos.append((t, info))
+            # the driver's I/O errors are not the tasks': they stop the sweep
+            t0 = time.perf_counter()
+            store.append(rows)
+            self.append_s += time.perf_counter() - t0
+            self.appended_rows += len(rows)
+            for t, info in infos:
+                info["latency_s"] = time.perf_counter() - t.submitted
+                self.tasks.append(info)
+                left[t.key] -= 1
+                if not left[t.key]:
+                    finish(t.cell, t.key, ran=True)
 
         try:
             while pending or flying:
@@ -350,11 +367,13 @@ class RayExecutor:
                         told = True
                     time.sleep(poll_s)
                     continue
-                ready, _ = ray.wait(list(flying), num_returns=1, timeout=max(poll_s, 1))
-                t0 = time.perf_counter()
-                for ref in ready:
-                    collect(ref)
-                self.driver_s += time.perf_counter() - t0
+                refs = list(flying)
+                ready, _ = ray.wait(refs, num_returns=1, timeout=max(poll_s, 1))
+                if ready:  # and every other task finished by now
+                    ready, _ = ray.wait(refs, num_returns=len(refs), timeout=0)
+                    t0 = time.perf_counter()
+                    collect(ready)
+                    self.driver_s += time.perf_counter() - t0
         finally:
             stop.set()
             for ref in flying:  # interrupted: stop what this driver started
