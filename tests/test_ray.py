@@ -94,7 +94,6 @@ def _mixed_fns():
 
 @pytest.mark.slow  # compiles the real learner twice (here and in a worker)
 def test_ray_sweep_stores_the_rows_of_the_local_sweep_bitwise(ray_address, tmp_path):
-    assert ray_address.startswith("127.0.0.1:"), "the local instance is loopback only"
     real = ex.grid(
         ["mfpt_q"],
         [ex.random_grid((3, 4), density=0.0)],
@@ -194,6 +193,7 @@ def _killing_fns(marker, log, num_states):
 def test_a_worker_killed_mid_task_is_retried_and_no_row_is_lost_or_doubled(
     ray_address, tmp_path
 ):
+    assert ray_address.startswith("127.0.0.1:"), "the local instance is loopback only"
     path, marker, log = tmp_path / "r.jsonl", tmp_path / "killed", tmp_path / "l"
     cells = _standin_cells(3, algorithms=("mfpt_q",))
     fns = _killing_fns(str(marker), str(log), num_states=4 * 4)
