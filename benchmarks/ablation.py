@@ -112,7 +112,8 @@ def table(summary) -> str:
             it = s["iterations_to_optimal"]
             conv = s["converged"]
             mark = "" if conv == 1 else f" ({conv:.0%} conv.)"
-            vals.append(f"{it / 1e3:,.1f} k{mark}")
+            lo, hi = s["iterations_to_optimal_lo"], s["iterations_to_optimal_hi"]
+            vals.append(f"{it / 1e3:,.1f} k [{lo / 1e3:,.1f}-{hi / 1e3:,.1f}]{mark}")
         lines.append(f"| {name} | " + " | ".join(vals) + " |")
     return "\n".join(lines)
 
