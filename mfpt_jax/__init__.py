@@ -1,7 +1,9 @@
 """mfpt-jax: goal-directed tabular RL guided by mean first passage times, in JAX."""
 
 from mfpt_jax.agents import (
+    Agent,
     AgentConfig,
+    AgentState,
     LearnedModel,
     TrainResult,
     UnreachableTargetWarning,
@@ -56,7 +58,9 @@ def __getattr__(name):
 
 
 __all__ = [
+    "Agent",
     "AgentConfig",
+    "AgentState",
     "GridWorld",
     "LearnedModel",
     "PrecisionWarning",

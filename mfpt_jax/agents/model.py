@@ -1,10 +1,12 @@
-"""The learned model: count statistics over the true model's successor slots.
+"""The learned model: count statistics over successor slots.
 
-A model-based agent knows the *support* of the world (the successor lists
-`next_state [S, A, K]` of the true `TabularMDP`, e.g. a grid's neighbour
-structure) but never its probabilities or rewards. It counts the outcomes it sees,
-`counts[s, a, k]`, and sums their rewards; the learned model is their
-normalisation (paper Sec. IV-A, "count statistics"):
+Each state-action pair has K successor slots, `next_state [S, A, K]`. Either
+they are given by a *support* (the successor lists of a known `TabularMDP`, e.g.
+a grid's neighbour structure; never its probabilities or rewards), or the agent
+fills them itself in the order successors are observed (-1 marks an empty slot;
+`find_slot`). It counts the outcomes it sees, `counts[s, a, k]`, and sums their
+rewards; the learned model is their normalisation (paper Sec. IV-A, "count
+statistics"):
 
     prob_hat[s, a, k]   = counts[s, a, k] / sum_k counts[s, a, k]
     reward_hat[s, a, k] = reward_sum[s, a, k] / counts[s, a, k]
@@ -39,6 +41,33 @@ def canonical_slots(next_state: jax.Array) -> jax.Array:
     for k in range(K - 1, -1, -1):  # K is small and static; the first match wins
         canon = jnp.where(next_state == next_state[..., k : k + 1], k, canon)
     return canon
+
+
+def find_slot(successors_sa, s2, *, learned: bool):
+    """The count slot of an observed successor s2 of one pair.
+
+    A support's slots are fixed: s2 goes to the first slot naming it (its
+    canonical slot). Learned slots fill in the order successors are observed: s2
+    goes to its slot if it has one, else to the first empty one (-1).
+
+    Args:
+      successors_sa: int32 [K] successor of each slot of the pair (-1: empty).
+      s2: int32 [] the observed successor.
+      learned: append unseen successors (else they find no slot).
+
+    Returns:
+      (slot int32 [], ok bool []: s2 has (or got) a slot, successors_sa after
+      the append).
+    """
+    match = successors_sa == s2
+    found = jnp.any(match)
+    if not learned:
+        return jnp.argmax(match).astype(jnp.int32), found, successors_sa
+    empty = successors_sa < 0
+    slot = jnp.where(found, jnp.argmax(match), jnp.argmax(empty)).astype(jnp.int32)
+    ok = found | jnp.any(empty)
+    filled = successors_sa.at[slot].set(jnp.where(ok, s2, successors_sa[slot]))
+    return slot, ok, filled
 
 
 def init_model(mdp: TabularMDP) -> LearnedModel:
@@ -97,6 +126,7 @@ __all__ = [
     "LearnedModel",
     "canonical_slots",
     "estimate",
+    "find_slot",
     "init_model",
     "learned_mdp",
     "observe",

@@ -1,0 +1,183 @@
+"""The training loop's hot step: act, sample the true model, observe.
+
+An *iteration* is one real transition sampled from the true model; a *trial* is
+one episode (docs/design.md, "Agents"). One iteration is three parts:
+
+  * act: the state (the current one, or a uniformly random one), then the
+    epsilon-greedy action from one uniform number (`policy.epsilon_greedy`);
+  * the world: the successor drawn from the true model's cumulative
+    probabilities, and its canonical count slot (only the training loop knows
+    the true model);
+  * observe: `core.observe_core` (the update every learner shares with the
+    functional `Agent`), then the trial and plan bookkeeping.
+
+`run_until` advances an agent by blocks of iterations whose random words are
+drawn in bulk (`_random`), each block a `while_loop` over iterations that stops
+early when a plan is due, so planning runs between iterations without a
+`lax.cond` in the hot loop (a cond carrying the Q table there costs a copy of it
+per step: measured 10x slower). The hot loop body stays within XLA:CPU's
+sequential-execution limit of 8 thunks (see `table`).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+
+from mfpt_jax.agents import _random, core, dyna
+from mfpt_jax.agents.core import AgentState, Spec
+from mfpt_jax.agents.policy import epsilon_greedy
+from mfpt_jax.agents.table import Counters, row
+from mfpt_jax.mdp import TabularMDP
+
+BLOCK = 4096  # iterations whose random words are drawn together (at most)
+
+
+class World(NamedTuple):
+    """What one training run needs of the true model, precomputed once."""
+
+    mdp: TabularMDP  # the true model (sampled; evaluated on at evaluation points)
+    world: jax.Array  # float [S, A, K, 4] successor, reward, cumulative prob (inf
+    #                   from the last positive slot), canonical slot (floats, exact)
+    flags: jax.Array  # int32 [S] bit 0: terminal, bit 1: trials end here
+    starts: jax.Array  # int32 [S] non-terminal states first
+    n_starts: jax.Array  # int32 [] number of non-terminal states
+    start: jax.Array  # int32 [] fixed start state
+    eval_mask: jax.Array  # bool [S] states where optimality is checked
+    v_star: jax.Array  # float [S] optimal values
+    value_scale: jax.Array  # float [] max |V*| over the evaluated states
+
+
+def slots(spec: Spec) -> tuple[int, ...]:
+    """Counter slots of one iteration's words: real step, then planning."""
+    st, K = spec.static, spec.layout.K
+    real = (0,) if K == 1 else (0, 1)
+    replay = ()
+    if st.uses_dyna:
+        per = dyna.words_per_step(K) // 2
+        replay = tuple(range(2, 2 + per * st.planning_steps))
+    return real + replay
+
+
+def sample_world(env: World, s, a, w, K: int):
+    """The true model's outcome of (s, a) from the iteration's words.
+
+    Returns:
+      (s2 int32 [], r float [], canonical slot int32 [], successors of (s, a)
+      int32 [K]).
+    """
+    pw = row(row(env.world, s), a)  # [K, 4]: successor, reward, cdf, canon. slot
+    if K == 1:
+        k = 0
+    else:
+        uk = _random.unit(w[2]).astype(pw.dtype)
+        k = jnp.sum(uk >= pw[:, 2]).astype(jnp.int32)
+    s2 = pw[k, 0].astype(jnp.int32)
+    return s2, pw[k, 1], pw[k, 3].astype(jnp.int32), pw[:, 0].astype(jnp.int32)
+
+
+def step(spec: Spec, env: World, state: AgentState, w) -> AgentState:
+    """One iteration of the training loop.
+
+    Args:
+      w: uint32 [2 * len(slots(spec))] the iteration's random words.
+    """
+    st, K = spec.static, spec.layout.K
+    tab = state.table
+    c = Counters.of(state.counters)
+    it = c.iterations
+    alpha = core.schedule(st.alpha_fn, state.hyper.alpha, it, tab.dtype)
+    eps = core.schedule(st.epsilon_fn, state.hyper.epsilon, it, jnp.float32)
+    # Act.
+    draw_state = env.starts[_random.below(w[1], env.n_starts)]
+    s = draw_state if st.sampling == "uniform" else c.state
+    blk = row(tab, s)  # [A, C]
+    a = epsilon_greedy(blk[:, 0], eps, _random.unit(w[0]))
+    # The world.
+    s2, r, kc, nxt = sample_world(env, s, a, w, K)
+    flags = env.flags[s2]  # bit 0: terminal, bit 1: trials stop here
+    # Observe.
+    words = None
+    if st.uses_dyna:
+        words = w[2 * (1 if K == 1 else 2) :].reshape(st.planning_steps, -1)
+    tab, dy, n_seen, sw, backups = core.observe_core(
+        spec, state, blk, s, a, r, s2, kc, flags & 1, alpha, nxt, words
+    )
+    it = it + 1
+    if st.sampling == "uniform":
+        s_next, t, ended = s2, c.trial_step, jnp.array(True)
+    else:
+        t1 = c.trial_step + 1
+        ended = ((flags & 2) != 0) | (t1 >= st.max_trial_steps)
+        restart = draw_state if st.start_mode == "random" else env.start
+        s_next = jnp.where(ended, restart, s2)
+        t = jnp.where(ended, 0, t1)
+    episodes = c.trials + ended.astype(jnp.int32)
+    pending = c.pending
+    if st.uses_mfpt:
+        count = episodes if st.sampling == "episodic" else it
+        pending = (ended & (count % st.plan_every == 0)).astype(jnp.int32)
+    ctr = Counters(
+        state=s_next.astype(jnp.int32),
+        trial_step=t.astype(jnp.int32),
+        iterations=it,
+        trials=episodes,
+        backups=backups,
+        plans=c.plans,
+        pending=pending,
+        seen=n_seen,
+    ).pack()
+    return state._replace(table=tab, counters=ctr, dyna=dy, sweeping=sw)
+
+
+def run_until(spec: Spec, env: World, state: AgentState, end, L: int) -> AgentState:
+    """Advances the agent to iteration `end` (a traced bound), `L` iterations'
+    words per block, planning (on the true model's support) whenever due."""
+    sl = slots(spec)
+    st = spec.static
+
+    def iterations(state):
+        return Counters.of(state.counters).iterations
+
+    def pending(state):
+        return Counters.of(state.counters).pending
+
+    def block_cond(state):
+        return iterations(state) < end
+
+    def block_body(state):
+        first = iterations(state)
+        w = _random.words(state.key, first, L, sl)
+        stop = jnp.minimum(first + L, end)
+
+        def inner_cond(state):
+            go = iterations(state) < stop
+            return go & (pending(state) == 0) if st.uses_mfpt else go
+
+        def inner_body(state):
+            return step(spec, env, state, row(w, iterations(state) - first))
+
+        if not st.uses_mfpt:
+            return lax.while_loop(inner_cond, inner_body, state)
+
+        def mid_cond(state):
+            return iterations(state) < stop
+
+        def mid_body(state):
+            state = lax.while_loop(inner_cond, inner_body, state)
+            return lax.cond(
+                pending(state) != 0,
+                lambda state: core.plan(spec, state, env.mdp),
+                lambda state: state,
+                state,
+            )
+
+        return lax.while_loop(mid_cond, mid_body, state)
+
+    return lax.while_loop(block_cond, block_body, state)
+
+
+__all__ = ["BLOCK", "World", "run_until", "sample_world", "slots", "step"]

@@ -1,0 +1,202 @@
+"""Prioritized sweeping (Moore & Atkeson 1993): a planner component.
+
+A priority queue of pairs by |TD error| through the learned model; after each
+real transition, `planning_steps` pops of the highest-priority pair, each a full
+backup through the model followed by pushes of the predecessors of the backed-up
+state. The queue lives in the packed table's priority column (`Layout.p`) and in
+the component's state: per-state max priority and V = max_a Q. The reverse index
+of predecessors is built on the host from a known successor structure (the
+`support`), so this planner needs one.
+
+Interface: `init(q, terminal, pred)`, `priority(...)` (the real pair's push, inside
+its row write), `on_step(...)` (push, then the pops), and the pieces below.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+from mfpt_jax.agents.dyna import UNROLL_MAX
+from mfpt_jax.agents.table import Layout, counts_of, rsums_of
+
+
+class Predecessors(NamedTuple):
+    """Fixed-size reverse index of the support: pairs that can lead to each s."""
+
+    pair: jax.Array  # int32 [S, P] flat pair index s_bar * A + a_bar
+    slot: jax.Array  # int32 [S, P] the (canonical) slot of that pair leading to s
+    valid: jax.Array  # bool [S, P]
+
+
+def _canon_np(ns):
+    K = ns.shape[-1]
+    canon = np.broadcast_to(np.arange(K), ns.shape).copy()
+    for k in range(K - 1, -1, -1):
+        canon = np.where(ns == ns[..., k : k + 1], k, canon)
+    return canon
+
+
+def predecessors(next_state, terminal) -> Predecessors:
+    """Builds the reverse index on the host from concrete support arrays (the true
+    successor lists; no probabilities). Duplicate slots are merged."""
+    ns = np.asarray(next_state)
+    term = np.asarray(terminal)
+    S, A, K = ns.shape
+    canon = _canon_np(ns)
+    sb, ab, kb = np.nonzero((canon == np.arange(K)) & ~term[:, None, None])
+    dest = ns[sb, ab, kb]
+    order = np.argsort(dest, kind="stable")
+    sb, ab, kb, dest = sb[order], ab[order], kb[order], dest[order]
+    count = np.bincount(dest, minlength=S)
+    P = max(int(count.max()) if count.size else 1, 1)
+    first = np.concatenate([[0], np.cumsum(count)[:-1]])
+    rank = np.arange(dest.size) - first[dest]
+    pair = np.zeros((S, P), np.int32)
+    slot = np.zeros((S, P), np.int32)
+    valid = np.zeros((S, P), bool)
+    pair[dest, rank] = sb * A + ab
+    slot[dest, rank] = kb
+    valid[dest, rank] = True
+    return Predecessors(jnp.asarray(pair), jnp.asarray(slot), jnp.asarray(valid))
+
+
+def init_sv(q, terminal):
+    """float [S, 2]: per-state max priority (0) and V = max_a Q (0 if terminal)."""
+    v = jnp.where(terminal, 0.0, q.max(-1))
+    return jnp.stack([jnp.zeros_like(v), v], -1)
+
+
+def backup_from(cnt, rs, nxt, gamma, v_next):
+    """sum_k p_hat (r_hat + gamma V[s'_k]) of a pair from its counts [..., K],
+    reward sums [..., K] and successor values [..., K]."""
+    total = jnp.maximum(cnt.sum(-1, keepdims=True), 1)
+    r = rs / jnp.maximum(cnt, 1)
+    del nxt
+    return jnp.sum(cnt / total * (r + gamma * v_next), -1)
+
+
+def ps_sweep(
+    tab, sv, lay: Layout, pred: Predecessors, next_state, gamma, theta, steps: int
+):
+    """`steps` pops of the highest-priority pair, each a full backup through the
+    learned model followed by pushes of the predecessors of the backed-up state.
+
+    Equals::
+
+        for _ in range(steps):
+            (s, a) = argmax prio; if prio[s, a] <= theta: skip
+            prio[s, a] = 0; Q[s, a] = backup(s, a); V[s] = max_a Q[s, a]
+            for (sb, ab) observed to lead to s: push |backup(sb, ab) - Q[sb, ab]|
+
+    Returns:
+      (tab, sv, number of backups).
+    """
+    A = tab.shape[1]
+    p_col = lay.p
+
+    def one(carry, _):
+        tab, sv, n = carry
+        s = jnp.argmax(sv[:, 0])
+        go = sv[s, 0] > theta
+        row_s = tab[s]  # [A, C]
+        a = jnp.argmax(row_s[:, p_col])
+        nxt = next_state[s, a]
+        new = backup_from(
+            counts_of(row_s[a], lay), rsums_of(row_s[a], lay), nxt, gamma, sv[nxt, 1]
+        )
+        row = row_s[a]
+        row = row.at[0].set(jnp.where(go, new, row[0]))
+        row = row.at[p_col].set(jnp.where(go, 0.0, row[p_col]))
+        rows = row_s.at[a].set(row)
+        tab = tab.at[s].set(rows)
+        sv = sv.at[s].set(
+            jnp.where(go, jnp.stack([rows[:, p_col].max(), rows[:, 0].max()]), sv[s])
+        )
+        # Predecessors of s that were observed to lead to it.
+        pp, pk, pv = pred.pair[s], pred.slot[s], pred.valid[s]
+        sb, ab = pp // A, pp % A
+        prow = tab[sb, ab]  # [P, C]
+        cnt, rs = counts_of(prow, lay), rsums_of(prow, lay)
+        seen = pv & (jnp.take_along_axis(cnt, pk[:, None], 1)[:, 0] > 0) & go
+        pn = next_state[sb, ab]  # [P, K]
+        back = backup_from(cnt, rs, pn, gamma, sv[pn, 1])
+        p = jnp.where(seen, jnp.abs(back - prow[:, 0]), 0.0)
+        p = jnp.where(p > theta, p, 0.0)
+        tab = tab.at[sb, ab, p_col].max(p)
+        sv = sv.at[sb, 0].max(p)
+        return (tab, sv, n + go.astype(jnp.int32)), None
+
+    carry = (tab, sv, jnp.zeros((), jnp.int32))
+    if steps <= UNROLL_MAX:
+        for _ in range(steps):
+            carry = one(carry, None)[0]
+    else:
+        carry = lax.scan(one, carry, None, length=steps)[0]
+    return carry
+
+
+class SweepState(NamedTuple):
+    """The queue's per-state summary and the support's reverse index."""
+
+    sv: jax.Array  # float [S, 2] per-state max priority and V = max_a Q
+    pred: Predecessors  # reverse index (constant)
+
+
+def init(q, terminal, pred: Predecessors) -> SweepState:
+    return SweepState(init_sv(q, terminal), pred)
+
+
+def priority(blk, row, a, s, nxt, sv, lay: Layout, gamma, theta):
+    """The real pair's priority through the updated model (Moore & Atkeson).
+
+    Equals::
+
+        p = |backup(s, a) - Q[s, a]|, or 0 when p <= theta
+        prio[s, a] = max(prio[s, a], p)
+
+    Args:
+      blk: float [A, C] rows of s before the step; row: float [C] the new row of
+        (s, a); nxt: int32 [K] successor of each slot of (s, a); sv: [S, 2].
+
+    Returns:
+      (row with its priority raised, (V(s), p) to push in `on_step`).
+    """
+    v_s = blk[:, 0].at[a].set(row[0]).max()
+    v_next = jnp.where(nxt == s, v_s, sv[nxt, 1])
+    back = backup_from(counts_of(row, lay), rsums_of(row, lay), nxt, gamma, v_next)
+    p = jnp.abs(back - row[0])
+    p = jnp.where(p > theta, p, 0.0)
+    return row.at[lay.p].max(p), (v_s, p)
+
+
+def on_step(
+    tab, state: SweepState, s, push, lay: Layout, next_state, gamma, theta, steps: int
+):
+    """Pushes the real pair's priority into the queue, then `ps_sweep`.
+
+    Returns:
+      (tab, state, number of backups).
+    """
+    v_s, p = push
+    sv = state.sv
+    sv = sv.at[s].set(jnp.stack([jnp.maximum(sv[s, 0], p), v_s]))
+    tab, sv, n = ps_sweep(tab, sv, lay, state.pred, next_state, gamma, theta, steps)
+    return tab, state._replace(sv=sv), n
+
+
+__all__ = [
+    "Predecessors",
+    "SweepState",
+    "backup_from",
+    "init",
+    "init_sv",
+    "on_step",
+    "predecessors",
+    "priority",
+    "ps_sweep",
+]
