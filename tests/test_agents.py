@@ -24,7 +24,7 @@ import pytest
 from conftest import grid_dense, oracle_mfpt, oracle_policy_value, oracle_q, oracle_vi
 
 import mfpt_jax as mj
-from mfpt_jax.agents import _random, planners
+from mfpt_jax.agents import _random, mfpt_planner
 from mfpt_jax.agents.config import ALGORITHMS
 from mfpt_jax.agents.model import LearnedModel, learned_mdp
 
@@ -327,7 +327,7 @@ def test_mfpt_of_a_mostly_untried_model_is_finite_on_the_tried_path_and_never_na
     model = LearnedModel(jnp.asarray(counts), jnp.asarray(-3.0 * counts))
     q = jnp.zeros((S, A), mdp.dtype)
     target = jnp.arange(S) == env.goal
-    mu = np.asarray(planners.mfpt_of_model(q, model, mdp, target, method="dense"))
+    mu = np.asarray(mfpt_planner.mfpt_of_model(q, model, mdp, target, method="dense"))
     assert not np.any(np.isnan(mu))
     # Independent: the learned chain is the tried path (others stay in place).
     Pc = np.zeros((S, S))

@@ -15,8 +15,9 @@ import pytest
 from conftest import oracle_mfpt
 
 import mfpt_jax as mj
-from mfpt_jax.agents import _random, planners, policy
+from mfpt_jax.agents import _random, mfpt_planner, policy
 from mfpt_jax.agents.model import LearnedModel, learned_mdp
+from mfpt_jax.agents.table import Layout
 
 MAP = """
 S..#.
@@ -55,11 +56,11 @@ def test_the_plans_greedy_policy_breaks_ties_among_tried_actions_at_random():
     tried = jnp.array([[True, True, True, False]])
     n = 9_000
     u = stratified(n)
-    acts = jax.vmap(lambda ui: planners.model_greedy(q, tried, ui[None])[0])(u)
+    acts = jax.vmap(lambda ui: mfpt_planner.model_greedy(q, tried, ui[None])[0])(u)
     counts = np.bincount(np.asarray(acts), minlength=4)
     np.testing.assert_allclose(counts / n, [1 / 3, 1 / 3, 1 / 3, 0], atol=2 / n)
     # Without uniforms: lowest index among the tried maxima.
-    assert int(planners.model_greedy(q, tried)[0]) == 0
+    assert int(mfpt_planner.model_greedy(q, tried)[0]) == 0
 
 
 def test_a_zero_initialised_agent_on_a_zero_reward_task_does_not_repeat_one_action():
@@ -194,13 +195,15 @@ def test_plan_orders_mfpt_reverse_index_and_random():
 
     def order(name, w=words):
         return np.asarray(
-            planners.plan_order(q, model, mdp, target, w, order=name, method="dense")
+            mfpt_planner.plan_order(
+                q, model, mdp, target, w, order=name, method="dense"
+            )
         )
 
     # "mfpt": increasing MFPT (inf last, ties by index) of the learned chain under
     # the greedy policy over tried actions, with the plan's random ties.
     u = _random.unit(words[:, 0])
-    pi = np.asarray(planners.model_greedy(q, model.counts.sum(-1) > 0, u))
+    pi = np.asarray(mfpt_planner.model_greedy(q, model.counts.sum(-1) > 0, u))
     lm = learned_mdp(model, mdp)
     P = np.zeros((S, S))
     for s in range(S):
@@ -241,13 +244,13 @@ def test_the_literal_algorithm_1_plan_sweeps_until_v_settles():
     v_ref, tried = numpy_learned_vi(model, mdp)
     # Untried actions start far below: V is then the max over tried pairs.
     q0 = jnp.where(jnp.asarray(tried), 0.0, -1e6)
-    lay = planners.Layout(K=K, model=True, prio=False)
+    lay = Layout(K=K, model=True, prio=False)
     tab = jnp.zeros((S, A, lay.C)).at[..., 0].set(q0)
     tab = tab.at[..., lay.n0 : lay.n0 + K].set(model.counts.astype(tab.dtype))
     tab = tab.at[..., lay.r0 : lay.r0 + K].set(model.reward_sum)
     kp = _random.run_key(jax.random.key(2))
     plan_tol = 1e-8
-    tab, _, backups = planners.mfpt_plan(
+    tab, _, backups = mfpt_planner.mfpt_plan(
         tab,
         lay,
         jnp.arange(S, dtype=jnp.int32),

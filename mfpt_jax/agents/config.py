@@ -21,10 +21,20 @@ START_MODES = ("random", "start")
 MFPT_METHODS = ("auto", "dense", "iterative")
 PLAN_ORDERS = ("mfpt", "index", "random", "reverse")
 
-# Which planners each algorithm composes with the real-experience Q update.
-_USES_MODEL = {"dyna_q", "mfpt_q", "mfpt_dyna", "prioritized_sweeping"}
-_USES_DYNA = {"dyna_q", "mfpt_dyna"}
-_USES_MFPT = {"mfpt_q", "mfpt_dyna"}
+# An algorithm is the real-experience Q update plus a tuple of planner components
+# (modules of mfpt_jax.agents): "dyna" (Dyna replay), "mfpt" (mfpt_planner: the
+# MFPT-VI plan), "sweeping" (prioritized sweeping). Any planner needs the model.
+COMPONENTS = {
+    "q_learning": (),
+    "dyna_q": ("dyna",),
+    "mfpt_q": ("mfpt",),
+    "mfpt_dyna": ("dyna", "mfpt"),
+    "prioritized_sweeping": ("sweeping",),
+}
+_USES_MODEL = {a for a, c in COMPONENTS.items() if c}
+_USES_DYNA = {a for a, c in COMPONENTS.items() if "dyna" in c}
+_USES_MFPT = {a for a, c in COMPONENTS.items() if "mfpt" in c}
+_USES_PS = {a for a, c in COMPONENTS.items() if "sweeping" in c}
 
 
 def _schedule_or_float(x, name, lo, hi, lo_open):
@@ -200,7 +210,12 @@ class AgentConfig:
 
     @property
     def uses_ps(self) -> bool:
-        return self.algorithm == "prioritized_sweeping"
+        return self.algorithm in _USES_PS
+
+    @property
+    def components(self) -> tuple[str, ...]:
+        """The planner components of the algorithm (`COMPONENTS`)."""
+        return COMPONENTS[self.algorithm]
 
     def replace(self, **changes) -> AgentConfig:
         return dataclasses.replace(self, **changes)
@@ -228,7 +243,7 @@ class Static(NamedTuple):
     uses_model = property(lambda self: self.algorithm in _USES_MODEL)
     uses_dyna = property(lambda self: self.algorithm in _USES_DYNA)
     uses_mfpt = property(lambda self: self.algorithm in _USES_MFPT)
-    uses_ps = property(lambda self: self.algorithm == "prioritized_sweeping")
+    uses_ps = property(lambda self: self.algorithm in _USES_PS)
 
 
 class Hyper(NamedTuple):

@@ -99,7 +99,7 @@ class Counters(NamedTuple):
 
     @classmethod
     def of(cls, vec) -> Counters:
-        return cls(*(vec[i] for i in range(len(cls._fields))))
+        return cls(*(vec[..., i] for i in range(len(cls._fields))))
 
     @classmethod
     def position(cls, name: str) -> int:
