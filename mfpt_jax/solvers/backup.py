@@ -290,8 +290,9 @@ def gs_sweep(rw: Rows, v: jax.Array, order: jax.Array, pos: jax.Array, *, window
     consecutive states: a window's successor positions and the values of
     successors outside it are gathered at once, then a scan updates the states
     one by one carrying only the window's values. XLA CPU runs a scan step ~10x
-    slower once its loop-carried arrays pass ~0.5 MB (DESIGN.md §5); here they
-    are `window` floats, and all of V is written back once per window.
+    slower once its loop-carried arrays pass ~0.5 MB (docs/design.md, "Facts
+    measured on this machine"); here they are `window` floats, and all of V is
+    written back once per window.
 
     Args:
       rw: `rows_of(prepare(mdp, layout))`.
