@@ -124,8 +124,9 @@ def figure(summary, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(2, 2, figsize=(10, 7), squeeze=False)
-    for i, dim in enumerate((2, 3)):
+    dims = sorted({s["dim"] for s in summary}) or [2]
+    fig, axes = plt.subplots(len(dims), 2, figsize=(10, 3.5 * len(dims)), squeeze=False)
+    for i, dim in enumerate(dims):
         for j, alg in enumerate(VARIANTS):
             ax = axes[i, j]
             rows = [s for s in summary if s["dim"] == dim]
