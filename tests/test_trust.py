@@ -313,3 +313,26 @@ def test_the_literal_algorithm_1_protocol_plans_every_iteration_and_converges():
 def test_new_plan_options_are_validated(kw, match):
     with pytest.raises(ValueError, match=match):
         mj.AgentConfig(**kw)
+
+
+def test_a_budget_beyond_the_int32_counters_is_refused_before_compiling():
+    env = mj.GridWorld.from_ascii(MAP)
+    with pytest.raises(ValueError, match="max_iterations"):
+        mj.train(
+            jax.random.key(0),
+            env.to_mdp(gamma=0.9),
+            mj.AgentConfig(),
+            start=env.start,
+            target=env.goal,
+            max_iterations=2**31,
+        )
+
+
+def test_the_old_solver_method_name_is_a_deprecated_alias():
+    with pytest.warns(DeprecationWarning, match="block_gs"):
+        cfg = mj.AgentConfig(mfpt_method="iterative")
+    assert cfg.mfpt_method == "block_gs"
+    with pytest.warns(DeprecationWarning, match="jacobi"):
+        assert mj.AgentConfig(eval_method="iterative").eval_method == "jacobi"
+    with pytest.raises(ValueError, match="eval_method"):
+        mj.AgentConfig(eval_method="block_gs")

@@ -12,13 +12,18 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
+import warnings
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
 ALGORITHMS = ("q_learning", "dyna_q", "mfpt_q", "mfpt_dyna", "prioritized_sweeping")
 SAMPLING = ("episodic", "uniform")
 START_MODES = ("random", "start")
-MFPT_METHODS = ("auto", "dense", "iterative")
+MFPT_METHODS = ("auto", "dense", "block_gs", "jacobi")
+EVAL_METHODS = ("auto", "dense", "jacobi")
+# Old names, still accepted: "iterative" was block Gauss-Seidel for the MFPT solve
+# and Jacobi for policy evaluation.
+_ALIASES = {"mfpt_method": "block_gs", "eval_method": "jacobi"}
 PLAN_ORDERS = ("mfpt", "index", "random", "reverse")
 
 # An algorithm is the real-experience Q update plus a tuple of planner components
@@ -128,11 +133,13 @@ class AgentConfig:
       q_init: initial Q of every non-terminal pair (terminal rows are 0).
       ps_threshold: prioritized sweeping queues pairs whose priority (|TD error|
         through the learned model) exceeds this, and stops popping below it.
-      mfpt_method: "auto" | "dense" | "iterative" MFPT solve on the learned model
-        ("auto": dense up to `chain.DENSE_MAX_STATES` states).
-      eval_method: "auto" | "dense" | "iterative" policy evaluation on the true
+      mfpt_method: "auto" | "dense" | "block_gs" | "jacobi" MFPT solve on the
+        learned model ("auto": dense up to `chain.DENSE_MAX_STATES` states, then
+        block Gauss-Seidel; "iterative" is a deprecated alias of "block_gs").
+      eval_method: "auto" | "dense" | "jacobi" policy evaluation on the true
         model at evaluation points ("auto": dense up to
-        `chain.EVAL_DENSE_MAX_STATES` states).
+        `chain.EVAL_DENSE_MAX_STATES` states; "iterative" is a deprecated alias
+        of "jacobi").
     """
 
     algorithm: str = "q_learning"
@@ -158,8 +165,18 @@ class AgentConfig:
         _choice(self.algorithm, "algorithm", ALGORITHMS)
         _choice(self.sampling, "sampling", SAMPLING)
         _choice(self.start_mode, "start_mode", START_MODES)
-        _choice(self.mfpt_method, "mfpt_method", MFPT_METHODS)
-        _choice(self.eval_method, "eval_method", MFPT_METHODS)
+        for name, allowed in (
+            ("mfpt_method", MFPT_METHODS),
+            ("eval_method", EVAL_METHODS),
+        ):
+            if getattr(self, name) == "iterative":
+                warnings.warn(
+                    f'{name}="iterative" is deprecated, use "{_ALIASES[name]}"',
+                    DeprecationWarning,
+                    stacklevel=3,
+                )
+                object.__setattr__(self, name, _ALIASES[name])
+            _choice(getattr(self, name), name, allowed)
         _choice(self.plan_order, "plan_order", PLAN_ORDERS)
         if self.plan_tol is not None:
             _float(self.plan_tol, "plan_tol", nonnegative=True)

@@ -169,14 +169,13 @@ def _evaluate(st: Static, env: World, q, last_policy, last_v):
     S = mdp.num_states
     method = st.eval_method
     if method == "auto":
-        method = "dense" if S <= chain.EVAL_DENSE_MAX_STATES else "iterative"
+        method = "dense" if S <= chain.EVAL_DENSE_MAX_STATES else "jacobi"
     policy = policy_lib.greedy_policy(q)  # evaluated: deterministic argmax
     changed = jnp.any(policy != last_policy)
 
     def solve():
         if not st.discounted:  # gamma = 1: needs the almost-sure analysis
-            pe_method = "jacobi" if method == "iterative" else method
-            return policy_evaluation(mdp, policy, method=pe_method)
+            return policy_evaluation(mdp, policy, method=method)
         # gamma < 1: every state's value is finite; a plain solve on the
         # non-terminal states (compiles in a fraction of the general case).
         nxt, prob, rew = policy_chain(mdp, policy)
@@ -322,12 +321,15 @@ def prepare(mdp, cfg, start, target, max_iterations, eval_every, v_star):
     if _checks.is_concrete(mdp.gamma):
         st = st._replace(discounted=bool(float(mdp.gamma) < 1.0))
     S, A, K = mdp.next_state.shape
-    if isinstance(max_iterations, bool) or not isinstance(
-        max_iterations, int | np.integer
-    ):
-        raise TypeError(f"max_iterations must be an int, got {max_iterations!r}")
-    if max_iterations < 0:
-        raise ValueError(f"max_iterations must be an int >= 0, got {max_iterations}")
+    max_iterations = _checks.max_iterations(max_iterations)
+    if jnp.dtype(mdp.dtype).itemsize < 8 and S > 2**24:
+        # The packed world table stores successor indices in the model's float
+        # dtype; float32 holds integers exactly only up to 2**24.
+        raise ValueError(
+            f"a float32 model can have at most 2**24 = {2**24} states for the "
+            f"learners (successor indices are stored as floats), got {S}; use "
+            "float64 (JAX_ENABLE_X64=1)"
+        )
     if eval_every is not None:
         eval_every = _checks.positive_int(eval_every, "eval_every")
     start_given = start is not None

@@ -226,7 +226,7 @@ def plan(
     S = tab.shape[0]
     method = st.mfpt_method
     if method == "auto":
-        method = "dense" if S <= chain.DENSE_MAX_STATES else "iterative"
+        method = "dense" if S <= chain.DENSE_MAX_STATES else "block_gs"
 
     def words_of(rnd):
         return _random.plan_words(key, plans, rnd, S)
