@@ -173,7 +173,15 @@ def test_mfpt_vi_sweeps_in_increasing_mfpt_order_of_the_greedy_policy(random_mdp
         V, _ = numpy_sweep(P, R, terminal, GAMMA, V, order)
         if n in (2, 3):
             continue  # each max_sweeps is a compile
-        sol = mj.mfpt_vi(mdp, jnp.asarray(target), max_sweeps=n, tol=1e-300)
+        sol = mj.mfpt_vi(
+            mdp,
+            jnp.asarray(target),
+            max_sweeps=n,
+            tol=1e-300,
+            v0=np.zeros(S),
+            band_size=1,  # the exact sweep
+            mfpt_every=1,
+        )
         np.testing.assert_allclose(sol.values, V, atol=1e-12)
 
 

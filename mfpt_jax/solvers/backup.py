@@ -81,7 +81,30 @@ def _structure(mdp):
     return shared_succ, shared_prob, state_reward, rho
 
 
-_CACHE: dict = {}  # id of the arrays -> (weak references to them, Layout, rho)
+_CACHE: dict = {}  # (tag, ids of the arrays) -> (weak references to them, value)
+
+
+def memo(mdp: TabularMDP, tag: str, fn):
+    """fn(mdp), remembered per model arrays and `tag` while the arrays live.
+
+    jax arrays are immutable, so repeated solves of one model pay `fn` (a check
+    on the device and a transfer of its result) once.
+    """
+    arrays = (mdp.next_state, mdp.prob, mdp.reward, mdp.terminal)
+    if not all(isinstance(a, jax.Array) for a in arrays):  # mutable: no cache
+        return fn(mdp)
+    key = (tag,) + tuple(id(a) for a in arrays)
+    hit = _CACHE.get(key)
+    if hit is not None and all(r() is a for r, a in zip(hit[0], arrays, strict=True)):
+        return hit[1]
+    value = fn(mdp)
+    try:
+        _CACHE[key] = (tuple(weakref.ref(a) for a in arrays), value)
+    except TypeError:  # not weak-referenceable: no cache
+        pass
+    if len(_CACHE) > 32:
+        _CACHE.pop(next(iter(_CACHE)))
+    return value
 
 
 def layout_of(mdp: TabularMDP) -> Layout:
@@ -93,27 +116,11 @@ def model_info(mdp: TabularMDP):
     """(Layout, rho [S] or None): the structure of a concrete model and, with
     state rewards, the reward rho[s'] of entering each state.
 
-    Remembered per model arrays (jax arrays are immutable), so repeated solves of
-    one model pay the check (and the scatter that finds rho) once. A traced model
-    gets (`GENERAL`, None).
+    Remembered per model arrays (`memo`). A traced model gets (`GENERAL`, None).
     """
     if not _checks.is_concrete(*mdp):
         return GENERAL, None
-    arrays = (mdp.next_state, mdp.prob, mdp.reward)
-    if not all(isinstance(a, jax.Array) for a in arrays):  # mutable: no cache
-        return _model_info(mdp)
-    key = tuple(id(a) for a in arrays)
-    hit = _CACHE.get(key)
-    if hit is not None and all(r() is a for r, a in zip(hit[0], arrays, strict=True)):
-        return hit[1], hit[2]
-    layout, rho = _model_info(mdp)
-    try:
-        _CACHE[key] = (tuple(weakref.ref(a) for a in arrays), layout, rho)
-    except TypeError:  # not weak-referenceable: no cache
-        pass
-    if len(_CACHE) > 16:
-        _CACHE.pop(next(iter(_CACHE)))
-    return layout, rho
+    return memo(mdp, "layout", _model_info)
 
 
 def _model_info(mdp: TabularMDP):

@@ -10,36 +10,25 @@ after `max_sweeps` sweeps (then `converged` is False).
 from __future__ import annotations
 
 import functools
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import lax
 
 from mfpt_jax import _checks, chain
-from mfpt_jax.mdp import TabularMDP, q_values
-from mfpt_jax.solvers import backup
+from mfpt_jax.mdp import TabularMDP
+from mfpt_jax.solvers import backup, levels, sweeps
 from mfpt_jax.solvers import mfpt as mfpt_module
-from mfpt_jax.solvers.mfpt import _default_tol, _mfpt, mfpt_order
-
-
-class Solution(NamedTuple):
-    """Result of an exact solver."""
-
-    values: jax.Array  # [S] state values
-    q: jax.Array  # [S, A] action values of `values` (one more backup)
-    policy: jax.Array  # int32 [S] greedy policy of `values`
-    sweeps: jax.Array  # int [] sweeps performed
-    backups: jax.Array  # int [] state-action backups performed
-    residual: jax.Array  # float [] sup-norm change of V in the last sweep
-    converged: jax.Array  # bool [] residual <= tol
-
-
-def _finish(mdp, v, sweeps, delta, tol, q=None):
-    q = q_values(mdp, v) if q is None else q
-    policy = jnp.argmax(q, -1).astype(jnp.int32)
-    per_sweep = jnp.sum(~mdp.terminal) * mdp.num_actions
-    return Solution(v, q, policy, sweeps, sweeps * per_sweep, delta, delta <= tol)
+from mfpt_jax.solvers.mfpt import _default_tol
+from mfpt_jax.solvers.ordered import (  # noqa: F401  (re-exported)
+    _gauss_seidel,
+    _mfpt_vi,
+    _prioritized_vi,
+    expected_reward,
+    gs_sweep,
+)
+from mfpt_jax.solvers.solution import Solution, finish  # noqa: F401
 
 
 def _init_values(mdp, v0):
@@ -84,7 +73,7 @@ def _value_iteration(mdp, v0, tol, rho=None, *, max_sweeps, layout=backup.GENERA
 
     inf = jnp.array(jnp.inf, v0.dtype)
     v, n, delta = lax.while_loop(cond, body, (v0, jnp.array(0), inf))
-    return _finish(mdp, v, n, delta, tol, backup.q_columns(bk, v).T)
+    return finish(mdp, v, n, delta, tol, backup.q_columns(bk, v).T)
 
 
 def value_iteration(
@@ -108,83 +97,27 @@ def value_iteration(
 # Gauss-Seidel sweeps
 
 
-def expected_reward(mdp: TabularMDP) -> jax.Array:
-    """sum_k prob * reward: [S, A]. The sweeps read it instead of `reward`
-    (measured 4x faster Jacobi sweeps at 10^5 states with K = 9)."""
-    return jnp.sum(mdp.prob * mdp.reward, -1)
-
-
-def backup_state(mdp: TabularMDP, v: jax.Array, s, rbar=None) -> jax.Array:
-    """max_a Q(s, a) of one state under the current values (0 if terminal)."""
-    rbar = expected_reward(mdp) if rbar is None else rbar
-    return _backup_and_old(mdp, rbar, v, s)[0]
-
-
-def _backup_and_old(mdp, rbar, v, s):
-    # One gather reads the successors' values AND v[s]: with a separate read of
-    # v[s], XLA CPU copied the whole of V on every step of the scan (measured
-    # 4.5 us instead of ~0.15 us per state at 10^4 states).
-    nxt = mdp.next_state[s]  # [A, K]
-    vals = jnp.take(v, jnp.append(nxt.reshape(-1), s), mode="clip")
-    succ = vals[:-1].reshape(nxt.shape)
-    q = rbar[s] + mdp.gamma * jnp.sum(mdp.prob[s] * succ, -1)
-    return jnp.where(mdp.terminal[s], 0.0, q.max()), vals[-1]
-
-
-def gs_sweep(mdp: TabularMDP, v: jax.Array, order: jax.Array, rbar=None):
-    """One in-place Gauss-Seidel sweep over `order` (later states see earlier
-    updates). `rbar` is `expected_reward(mdp)` if the caller has it.
-
-    Equals::
-
-        for s in order:
-            new = max_a Q(s, a; V); change[s] = |new - V[s]|; V[s] = new
-
-    Returns:
-      (V [S], change [S]: |dV| of each state in this sweep).
-    """
-
-    rbar = expected_reward(mdp) if rbar is None else rbar
-
-    def step(carry, s):
-        v, change = carry
-        new, old = _backup_and_old(mdp, rbar, v, s)
-        v = lax.dynamic_update_index_in_dim(v, new, s, 0)
-        change = lax.dynamic_update_index_in_dim(change, jnp.abs(new - old), s, 0)
-        return (v, change), None
-
-    (v, change), _ = lax.scan(step, (v, jnp.zeros_like(v)), order)
-    return v, change
-
-
-def _check_order(order, S):
+def _check_order(order, S, banded):
     order = _checks.device_array(order, "order")
     if order.ndim != 1 or not jnp.issubdtype(order.dtype, jnp.integer):
         raise ValueError(
             f"order must be a 1-D int array of state indices, got "
             f"{order.dtype} {order.shape}"
         )
+    if banded and order.shape[0] > S:
+        raise ValueError("order with band_size > 1 lists each state at most once")
     if _checks.is_concrete(order) and order.size:
         if order.min() < 0 or order.max() >= S:
             raise ValueError(f"order entries must lie in [0, {S})")
+        if banded and np.unique(np.asarray(order)).size != order.size:
+            raise ValueError("order with band_size > 1 lists each state at most once")
     return order
 
 
-@functools.partial(jax.jit, static_argnames=("max_sweeps",))
-def _gauss_seidel(mdp, v0, order, tol, *, max_sweeps):
-    rbar = expected_reward(mdp)
-
-    def cond(c):
-        return (c[1] < max_sweeps) & (c[2] > tol)
-
-    def body(c):
-        v, n, _ = c
-        v, change = gs_sweep(mdp, v, order, rbar)
-        return v, n + 1, change.max()
-
-    inf = jnp.array(jnp.inf, v0.dtype)
-    v, n, delta = lax.while_loop(cond, body, (v0, jnp.array(0), inf))
-    return _finish(mdp, v, n, delta, tol)
+def _band_size(band_size, allow_none=False):
+    if band_size is None and allow_none:
+        return 0
+    return _checks.positive_int(band_size, "band_size")
 
 
 def gauss_seidel(
@@ -194,50 +127,63 @@ def gauss_seidel(
     *,
     max_sweeps: int = 100_000,
     v0=None,
+    band_size: int = 1,
 ) -> Solution:
     """Gauss-Seidel value iteration, sweeping the states in `order` in place.
+
+    Equals::
+
+        while delta > tol:
+            for block in blocks of band_size states of order:
+                V[block] = max_a Q(block, a; V)   # later blocks see the new V
+
+    With band_size 1 (default) every state sees all updates before it: the exact
+    sweep, the reference of the banded solvers. A block is one vectorised step
+    (`solvers.banded`), so larger blocks trade Gauss-Seidel propagation inside a
+    block for speed.
 
     Args:
       mdp: the model.
       order: int [n] states in sweep order (default: 0..S-1). States left out are
-        never updated, so a full solve needs every non-terminal state.
+        never updated, so a full solve needs every non-terminal state. With
+        band_size > 1 no state may appear twice.
       tol: stop when the sup-norm change of V over one sweep is <= tol.
+      max_sweeps: sweep cap (then `converged` is False).
+      v0: [S] initial values (default 0).
+      band_size: states per block (int >= 1).
     """
     tol, max_sweeps = _validate(mdp, tol, max_sweeps)
+    band_size = _band_size(band_size)
     S = mdp.num_states
-    order = jnp.arange(S, dtype=jnp.int32) if order is None else _check_order(order, S)
+    if order is None:
+        order = jnp.arange(S, dtype=jnp.int32)
+    else:
+        order = _check_order(order, S, band_size > 1)
     v0 = _init_values(mdp, v0)
-    return _gauss_seidel(mdp, v0, order, tol, max_sweeps=max_sweeps)
+    layout, rho = backup.model_info(mdp)
+    return _gauss_seidel(
+        mdp,
+        v0,
+        order,
+        tol,
+        rho,
+        max_sweeps=max_sweeps,
+        band_size=band_size,
+        layout=layout,
+    )
 
 
 # ----------------------------------------------------------------------------------
 # Prioritized sweeps
 
 
-@functools.partial(jax.jit, static_argnames=("max_sweeps", "layout"))
-def _prioritized_vi(mdp, v0, tol, rho=None, *, max_sweeps, layout=backup.GENERAL):
-    S = mdp.num_states
-    bk = backup.prepare(mdp, layout, rho)
-    rw = backup.rows_of(bk)
-    window = backup.window_of(S)
-
-    def cond(c):
-        return (c[1] < max_sweeps) & (c[2] > tol)
-
-    def body(c):
-        v, n, _, priority = c
-        order = jnp.argsort(-priority, stable=True).astype(jnp.int32)
-        v, change = backup.gs_sweep(rw, v, order, _inverse(order), window=window)
-        return v, n + 1, change.max(), change
-
-    inf = jnp.array(jnp.inf, v0.dtype)
-    first = jnp.zeros(S, v0.dtype)  # first sweep in index order
-    v, n, delta, _ = lax.while_loop(cond, body, (v0, jnp.array(0), inf, first))
-    return _finish(mdp, v, n, delta, tol, backup.q_columns(bk, v).T)
-
-
 def prioritized_vi(
-    mdp: TabularMDP, tol: float | None = 1e-6, *, max_sweeps: int = 100_000, v0=None
+    mdp: TabularMDP,
+    tol: float | None = 1e-6,
+    *,
+    max_sweeps: int = 100_000,
+    v0=None,
+    band_size: int = 1,
 ) -> Solution:
     """Prioritized Gauss-Seidel sweeps: each sweep visits the states in decreasing
     order of how much their value changed in the previous sweep (paper Sec. III-A;
@@ -249,16 +195,30 @@ def prioritized_vi(
         priority = zeros(S)
         while delta > tol:
             V, change = gs_sweep(V, argsort(-priority)); priority = change
+
+    Args:
+      band_size: states per block of the priority order, backed up as one
+        vectorised step (default 1: the exact sweep; see `gauss_seidel`). Each
+        sweep sorts the priorities (~1 s per 10^6 states on XLA CPU).
     """
     tol, max_sweeps = _validate(mdp, tol, max_sweeps)
+    band_size = _band_size(band_size)
     layout, rho = backup.model_info(mdp)
     return _prioritized_vi(
-        mdp, _init_values(mdp, v0), tol, rho, max_sweeps=max_sweeps, layout=layout
+        mdp,
+        _init_values(mdp, v0),
+        tol,
+        rho,
+        max_sweeps=max_sweeps,
+        band_size=band_size,
+        layout=layout,
     )
 
 
 # ----------------------------------------------------------------------------------
 # MFPT-VI
+
+ORDERS = ("mfpt", "index", "random", "reverse")
 
 
 def _mfpt_method(method, S):
@@ -268,56 +228,18 @@ def _mfpt_method(method, S):
     return method
 
 
-def _inverse(order):
-    S = order.shape[0]
-    return jnp.zeros(S, jnp.int32).at[order].set(jnp.arange(S, dtype=jnp.int32))
-
-
-@functools.partial(
-    jax.jit,
-    static_argnames=("max_sweeps", "mfpt_every", "method", "max_iters", "layout"),
-)
-def _mfpt_vi(
-    mdp,
-    v0,
-    target,
-    tol,
-    mfpt_tol,
-    rho=None,
-    *,
-    max_sweeps,
-    mfpt_every,
-    method,
-    max_iters,
-    layout=backup.GENERAL,
-):
-    S = mdp.num_states
-    # Whole-state backups (greedy policies) and windowed Gauss-Seidel sweeps on
-    # the model laid out once (solvers/backup.py): the same sweeps as `gs_sweep`.
-    bk = backup.prepare(mdp, layout, rho)
-    rw = backup.rows_of(bk)
-    window = backup.window_of(S)
-
-    def order_of(v):
-        policy = jnp.argmax(backup.q_columns(bk, v), 0).astype(jnp.int32)
-        mu = _mfpt(mdp, policy, target, mfpt_tol, method=method, max_iters=max_iters)
-        order = mfpt_order(mu)
-        return order, _inverse(order)
-
-    def cond(c):
-        return (c[1] < max_sweeps) & (c[2] > tol)
-
-    def body(c):
-        v, n, _, order, pos = c
-        order, pos = lax.cond(n % mfpt_every == 0, order_of, lambda _: (order, pos), v)
-        v, change = backup.gs_sweep(rw, v, order, pos, window=window)
-        return v, n + 1, change.max(), order, pos
-
-    inf = jnp.array(jnp.inf, v0.dtype)
-    ids = jnp.arange(S, dtype=jnp.int32)
-    init = (v0, jnp.array(0), inf, ids, ids)
-    v, n, delta, _, _ = lax.while_loop(cond, body, init)
-    return _finish(mdp, v, n, delta, tol, backup.q_columns(bk, v).T)
+def _check_key(key):
+    if isinstance(key, jax.Array) and jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
+        if key.shape != ():
+            raise ValueError(f"key must be a single PRNG key, got shape {key.shape}")
+        return key
+    k = _checks.device_array(key, "key")
+    if k.shape != (2,) or k.dtype != jnp.uint32:
+        raise TypeError(
+            "key must be a jax.random.key or a legacy uint32[2] PRNGKey, got "
+            f"{k.dtype} {k.shape}"
+        )
+    return k
 
 
 def mfpt_vi(
@@ -325,60 +247,130 @@ def mfpt_vi(
     target,
     tol: float | None = 1e-6,
     *,
-    mfpt_every: int = 1,
+    mfpt_every: int | None = None,
     max_sweeps: int = 100_000,
     v0=None,
     mfpt_method: str = "auto",
     mfpt_tol: float | None = None,
     mfpt_max_iters: int = 1_000,
+    order: str = "mfpt",
+    key=None,
+    band_size: int | None = None,
 ) -> Solution:
     """MFPT-VI: Gauss-Seidel sweeps in increasing-MFPT order (paper Alg. 1, l. 8-15).
 
-    Equals::
+    Equals (band_size=1, the paper's algorithm)::
 
         while delta > tol:
-            if sweeps % mfpt_every == 0:
+            if the order is due:
                 order = argsort(mfpt(mdp, greedy(V), target))   # inf last
             V, change = gs_sweep(V, order); delta = max(change)
+
+    By default (band_size=None) the sweep is banded: the states of one hop level
+    of the greedy chain (hops to the target along each state's main successor,
+    the intended move; in a deterministic chain its MFPT) are backed up together
+    as one vectorised step, levels in increasing order, later levels seeing the
+    new values of earlier ones; states the greedy chain does not bring to the
+    target follow by their hop distance in the model's graph
+    (`solvers.levels`). No MFPT system is solved and nothing is sorted. Small
+    models merge levels ``l mod C`` into one band (fewer, larger steps; see
+    `sweeps.default_colours`). band_size=B > 1 cuts the exact MFPT order into
+    blocks of B states instead.
 
     Args:
       mdp: the model.
       target: goal state index or bool mask [S].
       tol: stop when the sup-norm change of V over one sweep is <= tol.
-      mfpt_every: recompute the MFPT order every this many sweeps.
+      mfpt_every: recompute the order before every this many sweeps; None
+        (default): after sweeps 1, 2, 4, 8, ... With level bands it is only
+        recomputed when a main successor of the greedy policy changed.
       max_sweeps: sweep cap (then `converged` is False).
-      v0: [S] initial values (default 0).
+      v0: [S] initial values. Default: the lower bound min(0, min r) / (1 - gamma)
+        of every value (0 when gamma = 1; see `sweeps.lower_start`): from below,
+        an ordered sweep settles a deterministic path at once, while from an
+        optimistic start the stale values of later states win the max.
       mfpt_method: how mu is solved, as `mfpt`'s `method` ("auto": dense up to
-        `chain.DENSE_MAX_STATES` states, iterative above).
+        `chain.DENSE_MAX_STATES` states, iterative above). Only band_size >= 1
+        with order "mfpt" or "reverse" solves MFPTs.
       mfpt_tol: tolerance of the iterative MFPT solve (default as `mfpt`).
       mfpt_max_iters: sweep cap of the iterative MFPT solve. The order only needs
         a ranking, and early greedy policies can have huge but finite MFPTs (a
         grid policy that walks into a wall and reaches the goal only by slipping:
         ~10^15 steps on a 30 x 30 grid with slip 0.1), which no stationary
         iteration resolves; capped, the solve ranks the states by a truncated
-        passage time instead. Near-greedy-optimal policies converge far below the
-        default cap (~80 sweeps on a 316 x 316 grid). The exact `inf` pattern comes
-        from graph analysis and does not depend on the cap.
+        passage time instead. The exact `inf` pattern comes from graph analysis
+        and does not depend on the cap.
+      order: the sweep order (the paper's ablation): "mfpt" increasing MFPT,
+        "reverse" decreasing MFPT (inf first), "index" state index, "random" a
+        fresh permutation at every recomputation (needs `key`). With band_size
+        None, "index" and "random" are cut into blocks of the default window.
+      key: a jax.random.key (or legacy uint32[2] key) for order="random".
+      band_size: None (default): hop-level bands; an int B >= 1: blocks of B
+        states of the order (1: the exact one-state-at-a-time sweep).
     """
     tol, max_sweeps = _validate(mdp, tol, max_sweeps)
     S = mdp.num_states
     target = _checks.target_mask(target, S)
-    mfpt_every = _checks.positive_int(mfpt_every, "mfpt_every")
+    if mfpt_every is not None:
+        mfpt_every = _checks.positive_int(mfpt_every, "mfpt_every")
     method = _mfpt_method(mfpt_method, S)
     mfpt_tol = _default_tol(mdp.dtype) if mfpt_tol is None else mfpt_tol
     mfpt_tol = _checks.positive_float(mfpt_tol, "mfpt_tol")
     max_iters = _checks.positive_int(mfpt_max_iters, "mfpt_max_iters")
+    _checks.choice(order, "order", ORDERS)
+    band_size = _band_size(band_size, allow_none=True)
+    if order == "random":
+        if key is None:
+            raise ValueError(
+                "order='random' needs a key (a jax.random.key): a fresh permutation "
+                "is drawn at every recomputation of the order"
+            )
+        key = _check_key(key)
+    else:
+        key = None
+    v0 = None if v0 is None else _init_values(mdp, v0)
     layout, rho = backup.model_info(mdp)
+    window = sweeps.default_window(S)
+    colours = sweeps.default_colours(S)
+    depth = 1
+    if band_size == 0 and order in ("mfpt", "reverse"):
+        depth = _slot_depth(mdp, layout, rho)
     return _mfpt_vi(
         mdp,
-        _init_values(mdp, v0),
+        v0,
         target,
         tol,
         mfpt_tol,
         rho,
+        key,
         max_sweeps=max_sweeps,
-        mfpt_every=mfpt_every,
+        mfpt_every=0 if mfpt_every is None else mfpt_every,
         method=method,
         max_iters=max_iters,
         layout=layout,
+        order=order,
+        band_size=band_size,
+        window=window,
+        colours=colours,
+        depth=depth,
     )
+
+
+def _slot_depth(mdp, layout, rho):
+    """Layers of the predecessor table (static). Small models (S <= 256) take
+    min(S, 8) whatever their arrays, so that a shape traces once; larger
+    concrete models their exact need (`levels.slot_depth`, remembered per
+    model; 1 on grids), capped at 8; traced large ones 2. Edges beyond the
+    layers are left out, which can only make the order worse."""
+    S = mdp.num_states
+    if S <= 256:
+        return min(S, 8)
+    if not _checks.is_concrete(*mdp):
+        return 2
+
+    def depth(m):
+        bk = backup.prepare(m, layout, rho)
+        bk = bk._replace(live=jnp.ones_like(bk.live))  # independent of terminal
+        return int(min(8, max(1, int(levels.slot_depth(bk)))))
+
+    return backup.memo(mdp, "slot_depth", depth)

@@ -1,0 +1,186 @@
+"""The loops of the ordered solvers (Gauss-Seidel, prioritized, MFPT-VI) on the
+banded kernel (`solvers.banded`), and the pieces they share: the pessimistic
+start, the recompute schedule, the greedy policy and the static sizes.
+
+Everything here runs inside the solvers' jitted functions (`solvers.vi`).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+
+from mfpt_jax.solvers import backup, banded, levels
+from mfpt_jax.solvers.backup import Backup
+from mfpt_jax.solvers.banded import Bands
+
+# With level bands the order is rebuilt only when more than S / REBUILD_FRACTION
+# states' main successors no longer lead one level down (greedy ties flip between
+# equally short moves all the time without changing any level).
+REBUILD_FRACTION = 64
+
+
+def default_window(S: int) -> int:
+    """Window W of the banded sweeps and of the level search for S states: the
+    most states one vectorised step backs up (static)."""
+    return int(min(max(S, 1), 1024 if S > 50_000 else 256))
+
+
+def search_window(S: int) -> int:
+    """Queue entries the level search expands at once (static; measured on
+    2D grids: 256 beat 128 and 1024 at 10^5 states)."""
+    return int(min(max(S, 1), max(64, min(512, S // 400))))
+
+
+def default_colours(S: int) -> int:
+    """Colours C of the level bands (static): bands are the classes
+    ``level mod C``, so a sweep has about C + S / W steps. Small models take few
+    large bands (a step costs ~5 us whatever its size); large ones one band per
+    level."""
+    return int(max(1, min(4096, S // 600)))
+
+
+def num_windows(S: int, window: int, colours: int) -> int:
+    """Static length of a level-band window list."""
+    return -(-S // int(window)) + int(colours) + 2
+
+
+def lower_start(bk: Backup) -> jax.Array:
+    """V0 = min(0, min r) / (1 - gamma) on live states, 0 on terminal ones: [S].
+
+    A lower bound of every value (the return of any policy is at least that of
+    the worst reward forever); 0 when gamma = 1. From below, values only rise,
+    and a sweep in the right order settles a deterministic path at once; from an
+    optimistic start (0 where V* < 0) the stale values of the states swept later
+    win the max and only decay by gamma per sweep.
+    """
+    # state rewards rho [S] are indexed by the state entered: all of them count
+    r = jnp.where(bk.live[None, :], bk.rew, jnp.inf) if bk.rew.ndim == 2 else bk.rew
+    worst = jnp.minimum(0.0, jnp.min(r, initial=jnp.inf))
+    g = bk.gamma
+    low = jnp.where(g < 1, worst / jnp.where(g < 1, 1 - g, 1), 0.0)
+    return jnp.where(bk.live, low, 0.0).astype(bk.rew.dtype)
+
+
+def next_due(n, every: int, first):
+    """The first sweep after sweep n (>= 0) before which the order is due: every
+    `every` sweeps, or (every = 0) after sweeps first, 2 first, 4 first, ..."""
+    if every:
+        return (n // every + 1) * every
+    k = jnp.maximum(first, 1)
+    nxt = k
+    # smallest k * 2^j > n (at most 31 doublings of an int32)
+    for _ in range(31):
+        nxt = jnp.where(nxt <= n, nxt * 2, nxt)
+    return nxt
+
+
+def greedy(bk: Backup, v: jax.Array) -> jax.Array:
+    """argmax_a Q(s, a; V): int32 [S] (first maximiser)."""
+    A, K = bk.prob.shape[:2]
+    if bk.coef.shape == (2,) and bk.rew.ndim == 1 and A == K:
+        # slip form with state rewards: Q[s, a] = beta sum u + alpha u_a, alpha
+        # >= 0, so argmax_a Q = argmax_a u_a (when alpha > 0; all tie otherwise)
+        u = bk.rew + bk.gamma * v
+        cols = jnp.stack([u[bk.succ[k]] for k in range(K)])
+        best = jnp.where(bk.coef[0] > 0, jnp.argmax(cols, 0), 0)
+        return best.astype(jnp.int32)
+    return jnp.argmax(backup.q_columns(bk, v), 0).astype(jnp.int32)
+
+
+def given_bands(order: jax.Array, S: int, size: int) -> Bands:
+    """Blocks of `size` of a given order (no repeats); states it leaves out are
+    placed after it and never updated."""
+    n = order.shape[0]
+    listed = jnp.zeros(S, bool).at[order].set(True)
+    rest, _ = levels.compact(~listed)
+    full = jnp.concatenate([order.astype(jnp.int32), rest[: S - n]])
+    b = banded.block_bands(full, size)
+    nb = -(-n // size)
+    w = jnp.arange(b.starts.shape[0], dtype=jnp.int32)
+    starts = jnp.where(w < nb, jnp.minimum(w * size, n), S).astype(jnp.int32)
+    return b._replace(starts=starts, count=jnp.array(nb, jnp.int32))
+
+
+def run(bk, L, x, bands, tol, max_sweeps, window):
+    """Banded sweeps in one fixed order until the change is <= tol.
+
+    Returns (V [S], sweeps, last change)."""
+    A = bk.prob.shape[0]
+
+    def cond(c):
+        return (c[1] < max_sweeps) & (c[2] > tol)
+
+    def body(c):
+        x, n, _ = c
+        new = banded.sweep(L, x, bands, window=window, num_actions=A)
+        return new, n + 1, jnp.max(jnp.abs(new - x))
+
+    inf = jnp.array(jnp.inf, x.dtype)
+    x, n, delta = lax.while_loop(cond, body, (x, jnp.array(0), inf))
+    return banded.to_states(x, bands), n, delta
+
+
+def reordered(
+    bk, v0, tol, max_sweeps, window, build, every, check=None, token=None, first=None
+):
+    """Banded sweeps with the order built by `build` before sweep 0 and rebuilt at
+    the due sweeps after it (`next_due`), where `check` says so.
+
+    `build(v, n, token) -> (bands, token)`: the bands for the values V [S]
+    before sweep n; `check(v, n, token) -> bool` (cheap; default: always True);
+    `token` carries what they share (e.g. the last levels); `first(token)`: the
+    first due sweep of the doubling schedule (default 1).
+
+    Sweeps between due points run in an inner loop that carries only the values:
+    carried through a `lax.cond` every sweep, the layout (M * S entries) was
+    copied every sweep.
+
+    Returns (V [S], sweeps, last change).
+    """
+    A = bk.prob.shape[0]
+    bands, token = build(v0, jnp.array(0), token)
+    L = banded.layout(bk, bands, window)
+    x = banded.to_positions(v0, bands, window)
+    start = jnp.array(1) if first is None else first(token)
+
+    def more(n, delta):
+        return (n < max_sweeps) & (delta > tol)
+
+    def epoch(c):
+        x, n, delta, bands, L, token = c
+        stop = next_due(n, every, start)
+
+        def inner(ic):
+            x, n, _ = ic
+            new = banded.sweep(L, x, bands, window=window, num_actions=A)
+            return new, n + 1, jnp.max(jnp.abs(new - x))
+
+        x, n, delta = lax.while_loop(
+            lambda ic: more(ic[1], ic[2]) & (ic[1] < stop), inner, (x, n, delta)
+        )
+
+        def rebuild(args):
+            x, bands, L, token = args
+            v = banded.to_states(x, bands)
+
+            def switch(token):
+                new, token = build(v, n, token)
+                x = banded.to_positions(v, new, window)
+                return x, new, banded.layout(bk, new, window), token
+
+            changed = True if check is None else check(v, n, token)
+            return lax.cond(changed, switch, lambda t: (x, bands, L, t), token)
+
+        x, bands, L, token = lax.cond(
+            more(n, delta), rebuild, lambda a: a, (x, bands, L, token)
+        )
+        return x, n, delta, bands, L, token
+
+    inf = jnp.array(jnp.inf, x.dtype)
+    c = lax.while_loop(
+        lambda c: more(c[1], c[2]), epoch, (x, jnp.array(0), inf, bands, L, token)
+    )
+    x, n, delta, bands = c[:4]
+    return banded.to_states(x, bands), n, delta
