@@ -17,15 +17,15 @@ SCEN = movingai.bundled("arena.map.scen")
 
 def fake_fns(calls):
     """(AgentConfig, train_batch, time_train) stand-ins recording start/target."""
-    from standin_learner import FakeConfig, make_fns
+    from standin_learner import make_fns
 
-    _, train_batch, time_train = make_fns()
+    config, train_batch, time_train = make_fns()
 
     def recording(keys, mdp, cfg, *, start, target, **kw):
         calls.append((mdp, start, target))
         return train_batch(keys, mdp, cfg, start=start, target=target, **kw)
 
-    return FakeConfig, recording, time_train
+    return config, recording, time_train
 
 
 def test_movingai_spec_builds_the_problem_at_gamma_one():
