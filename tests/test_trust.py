@@ -336,3 +336,18 @@ def test_the_old_solver_method_name_is_a_deprecated_alias():
         assert mj.AgentConfig(eval_method="iterative").eval_method == "jacobi"
     with pytest.raises(ValueError, match="eval_method"):
         mj.AgentConfig(eval_method="block_gs")
+
+
+def test_a_float32_model_past_the_exact_integer_range_is_refused_for_learning():
+    """Successor indices live in the packed world table in the model's float
+    dtype; float32 is exact for integers only up to 2**24."""
+    S = 2**24 + 1
+    mdp = mj.TabularMDP(
+        next_state=jnp.zeros((S, 1, 1), jnp.int32),
+        prob=jnp.ones((S, 1, 1), jnp.float32),
+        reward=jnp.zeros((S, 1, 1), jnp.float32),
+        terminal=jnp.zeros(S, bool).at[0].set(True),
+        gamma=jnp.asarray(0.9, jnp.float32),
+    )
+    with pytest.raises(ValueError, match="2\\*\\*24"):
+        mj.train(jax.random.key(0), mdp, mj.AgentConfig(), max_iterations=10)
