@@ -10,7 +10,6 @@ the loop (`time_train`).
 
 from __future__ import annotations
 
-import functools
 import math
 import warnings
 from typing import NamedTuple
@@ -25,8 +24,8 @@ from mfpt_jax.agents import _random, core, sweeping
 from mfpt_jax.agents import policy as policy_lib
 from mfpt_jax.agents.config import AgentConfig, Hyper, Static, split_config
 from mfpt_jax.agents.core import AgentState, Spec
-from mfpt_jax.agents.model import LearnedModel, canonical_slots
-from mfpt_jax.agents.step import BLOCK, World, run_until
+from mfpt_jax.agents.model import LearnedModel
+from mfpt_jax.agents.step import BLOCK, World, make_world, run_until
 from mfpt_jax.agents.table import Counters, Layout, model_of
 from mfpt_jax.mdp import TabularMDP, policy_chain, policy_evaluation
 
@@ -122,44 +121,6 @@ def _init_state(spec: Spec, run: Run, key) -> AgentState:
         s0 = env.starts[_random.below(w0[1], env.n_starts)]
     ctr = state.counters.at[Counters.position("state")].set(s0)
     return state._replace(counters=ctr)
-
-
-@functools.partial(jax.jit, static_argnames=("st",))
-def _make_world(mdp, target, start, v_star, *, st) -> World:
-    """Everything a run needs of the world, built once per run (compiled: an eager
-    reachability loop here used to cost seconds of host time per call)."""
-    eval_mask = _eval_mask(st, mdp, target, start)
-    S, A, K = mdp.next_state.shape
-    cdf = jnp.cumsum(mdp.prob, -1)
-    last = (K - 1) - jnp.argmax((mdp.prob > 0)[..., ::-1], -1)  # last positive slot
-    cdf = jnp.where(jnp.arange(K) >= last[..., None], jnp.inf, cdf)
-    starts = jnp.argsort(mdp.terminal, stable=True).astype(jnp.int32)
-    canon = canonical_slots(mdp.next_state)
-    dt = mdp.dtype
-    world = jnp.stack(
-        [mdp.next_state.astype(dt), mdp.reward, cdf.astype(dt), canon.astype(dt)], -1
-    )
-    flags = mdp.terminal.astype(jnp.int32) + 2 * (mdp.terminal | target).astype(
-        jnp.int32
-    )
-    return World(
-        mdp=mdp,
-        world=world,
-        flags=flags,
-        starts=starts,
-        n_starts=jnp.sum(~mdp.terminal).astype(jnp.int32),
-        start=jnp.asarray(start, jnp.int32),
-        eval_mask=eval_mask,
-        v_star=v_star,
-        value_scale=value_scale(v_star, eval_mask),
-    )
-
-
-def value_scale(v_star, mask):
-    """float []: max |V*(s)| over the finite entries of the states in `mask`, the
-    scale the optimality tolerance is relative to (0 when there are none)."""
-    ok = mask & jnp.isfinite(v_star)
-    return jnp.max(jnp.where(ok, jnp.abs(v_star), 0.0))
 
 
 def _evaluate(st: Static, env: World, q, last_policy, last_v):
@@ -305,15 +266,6 @@ def optimal_values(mdp: TabularMDP) -> jax.Array:
     return exact(mdp)
 
 
-def _eval_mask(st: Static, mdp: TabularMDP, target, start):
-    if st.sampling == "episodic" and st.start_mode == "start":
-        return jnp.arange(mdp.num_states) == start
-    S, A, K = mdp.next_state.shape
-    nxt = mdp.next_state.reshape(S, A * K)
-    prob = mdp.prob.reshape(S, A * K)
-    return chain.reaches(nxt, prob, target)
-
-
 def prepare(mdp, cfg, start, target, max_iterations, eval_every, v_star):
     """Validates a run's arguments (plain Python, before any tracing) and builds
     its arrays: (spec, Run, eval_every, n_curve)."""
@@ -356,7 +308,7 @@ def prepare(mdp, cfg, start, target, max_iterations, eval_every, v_star):
                 "index is built on the host); call train outside jit"
             )
         pred = sweeping.predecessors(mdp.next_state, mdp.terminal)
-    world = _make_world(mdp, target, jnp.asarray(start, jnp.int32), v_star, st=st)
+    world = make_world(mdp, target, jnp.asarray(start, jnp.int32), v_star, st=st)
     hp = Hyper(*(jnp.asarray(x, mdp.dtype) for x in hp))
     if eval_every is None:
         n_curve = 1

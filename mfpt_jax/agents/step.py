@@ -21,14 +21,18 @@ sequential-execution limit of 8 thunks (see `table`).
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 from jax import lax
 
+from mfpt_jax import chain
 from mfpt_jax.agents import _random, core, dyna
+from mfpt_jax.agents.config import Static
 from mfpt_jax.agents.core import AgentState, Spec
+from mfpt_jax.agents.model import canonical_slots
 from mfpt_jax.agents.policy import epsilon_greedy
 from mfpt_jax.agents.table import Counters, row
 from mfpt_jax.mdp import TabularMDP
@@ -49,6 +53,56 @@ class World(NamedTuple):
     eval_mask: jax.Array  # bool [S] states where optimality is checked
     v_star: jax.Array  # float [S] optimal values
     value_scale: jax.Array  # float [] max |V*| over the evaluated states
+
+
+@functools.partial(jax.jit, static_argnames=("st",))
+def make_world(mdp, target, start, v_star, *, st) -> World:
+    """Everything a run needs of the world, built once per run (compiled: an eager
+    reachability loop here used to cost seconds of host time per call)."""
+    mask = eval_mask(st, mdp, target, start)
+    S, A, K = mdp.next_state.shape
+    cdf = jnp.cumsum(mdp.prob, -1)
+    last = (K - 1) - jnp.argmax((mdp.prob > 0)[..., ::-1], -1)  # last positive slot
+    cdf = jnp.where(jnp.arange(K) >= last[..., None], jnp.inf, cdf)
+    starts = jnp.argsort(mdp.terminal, stable=True).astype(jnp.int32)
+    canon = canonical_slots(mdp.next_state)
+    dt = mdp.dtype
+    world = jnp.stack(
+        [mdp.next_state.astype(dt), mdp.reward, cdf.astype(dt), canon.astype(dt)], -1
+    )
+    flags = mdp.terminal.astype(jnp.int32) + 2 * (mdp.terminal | target).astype(
+        jnp.int32
+    )
+    return World(
+        mdp=mdp,
+        world=world,
+        flags=flags,
+        starts=starts,
+        n_starts=jnp.sum(~mdp.terminal).astype(jnp.int32),
+        start=jnp.asarray(start, jnp.int32),
+        eval_mask=mask,
+        v_star=v_star,
+        value_scale=value_scale(v_star, mask),
+    )
+
+
+def value_scale(v_star, mask):
+    """float []: max |V*(s)| over the finite entries of the states in `mask`, the
+    scale the optimality tolerance is relative to (0 when there are none)."""
+    ok = mask & jnp.isfinite(v_star)
+    return jnp.max(jnp.where(ok, jnp.abs(v_star), 0.0))
+
+
+def eval_mask(st: Static, mdp: TabularMDP, target, start):
+    """bool [S]: the states where optimality is checked (docs/design.md,
+    "Convergence"): the start (start_mode="start"), else those that can reach
+    the target."""
+    if st.sampling == "episodic" and st.start_mode == "start":
+        return jnp.arange(mdp.num_states) == start
+    S, A, K = mdp.next_state.shape
+    nxt = mdp.next_state.reshape(S, A * K)
+    prob = mdp.prob.reshape(S, A * K)
+    return chain.reaches(nxt, prob, target)
 
 
 def slots(spec: Spec) -> tuple[int, ...]:
@@ -180,4 +234,14 @@ def run_until(spec: Spec, env: World, state: AgentState, end, L: int) -> AgentSt
     return lax.while_loop(block_cond, block_body, state)
 
 
-__all__ = ["BLOCK", "World", "run_until", "sample_world", "slots", "step"]
+__all__ = [
+    "BLOCK",
+    "World",
+    "eval_mask",
+    "make_world",
+    "run_until",
+    "sample_world",
+    "slots",
+    "step",
+    "value_scale",
+]
