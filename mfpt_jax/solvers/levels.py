@@ -43,7 +43,7 @@ from jax import lax
 from mfpt_jax.solvers.backup import Backup
 from mfpt_jax.solvers.banded import Bands, inverse
 
-_BIG = 2**30
+BIG = _BIG = 2**30  # the level of states not found
 
 
 class Graph(NamedTuple):
@@ -294,10 +294,12 @@ def search(
 
 def graph(bk: Backup, target: jax.Array, depth: int) -> Graph:
     """The predecessor table and the targets; `rest` and `n_found` are filled by
-    the first `level_bands(..., first=True)`."""
+    `level_bands`."""
     S = target.shape[0]
     seeds, n_seeds = compact(target)
-    return Graph(predecessors(bk, depth), seeds, n_seeds, seeds, jnp.array(S))
+    return Graph(
+        predecessors(bk, depth), seeds, n_seeds, seeds, jnp.array(S, jnp.int32)
+    )
 
 
 def level_bands(
@@ -309,14 +311,13 @@ def level_bands(
     num_windows: int,
     search_window: int,
     num_slots: int,
-    first=False,
 ):
     """Bands of the hop-level order under the main successors `main`: colour
     classes ``level mod C`` in order, each cut into windows of at most `window`
     states; the states that reach no target last.
 
     Args:
-      g: `graph(...)`; with first=True its unreachable states are found here.
+      g: `graph(...)`; its unreachable states are (re)found here.
       main: `main_successor(...)`.
       window, colours: static W and C.
       num_windows: static length of the window list (>= S / W + C + 2).
@@ -336,9 +337,8 @@ def level_bands(
         colours=C,
         num_slots=num_slots,
     )
-    if first:
-        rest, n_rest = compact(s.level[:S] == _BIG)
-        g = g._replace(rest=rest, n_found=(S - n_rest).astype(jnp.int32))
+    rest, n_rest = compact(s.level[:S] == _BIG)
+    g = g._replace(rest=rest, n_found=(S - n_rest).astype(jnp.int32))
     i = jnp.arange(S, dtype=jnp.int32)
     found = i < g.n_found
     state = jnp.where(found, s.queue[:S], g.rest[jnp.clip(i - g.n_found, 0, S - 1)])

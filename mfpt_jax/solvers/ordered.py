@@ -197,24 +197,20 @@ def _mfpt_vi(
     if band_size == 0 and order in ("mfpt", "reverse"):  # hop-level bands
         nw = sweeps.num_windows(S, window, colours)
         live = ~mdp.terminal
-
         num_slots = levels.slots(bk)[0].shape[0]
 
         def main_of(v):
             return levels.main_successor(bk, sweeps.greedy(bk, v))
 
         def build(v, n, token):
-            first = token is None
-            g = levels.graph(bk, target, depth) if first else token[1]
             b, level, g = levels.level_bands(
-                g,
+                token[1],
                 main_of(v),
                 window=window,
                 colours=colours,
                 num_windows=nw,
                 search_window=sweeps.search_window(S),
                 num_slots=num_slots,
-                first=first,
             )
             return (b if order == "mfpt" else levels.reverse(b)), (level, g)
 
@@ -225,17 +221,23 @@ def _mfpt_vi(
         def first(token):  # a sweep moves values C levels on: check when through
             return -(-levels.depth(token[0]) // colours)
 
+        token = (
+            jnp.full(S + 1, levels.BIG, jnp.int32),
+            levels.graph(bk, target, depth),
+        )
         v, n, delta = sweeps.reordered(
-            bk, v0, tol, max_sweeps, window, build, mfpt_every, check, first=first
+            bk, v0, tol, max_sweeps, window, build, mfpt_every, token, check, first
         )
     elif band_size != 1:  # blocks of the exact order (index / random: of W)
         size = window if band_size == 0 else band_size
 
         def build(v, n, token):
-            return banded.block_bands(exact_order(v, n), size), None
+            return banded.block_bands(exact_order(v, n), size), token
 
         every = mfpt_every if order != "index" else max_sweeps + 1
-        v, n, delta = sweeps.reordered(bk, v0, tol, max_sweeps, size, build, every)
+        v, n, delta = sweeps.reordered(
+            bk, v0, tol, max_sweeps, size, build, every, jnp.zeros(0)
+        )
     else:  # the exact sweep, one state at a time
         rw = backup.rows_of(bk)
         win = backup.window_of(S)

@@ -38,7 +38,7 @@ def default_colours(S: int) -> int:
     ``level mod C``, so a sweep has about C + S / W steps. Small models take few
     large bands (a step costs ~5 us whatever its size); large ones one band per
     level."""
-    return int(max(1, min(4096, S // 600)))
+    return int(max(16, min(4096, S // 600)))
 
 
 def num_windows(S: int, window: int, colours: int) -> int:
@@ -47,13 +47,15 @@ def num_windows(S: int, window: int, colours: int) -> int:
 
 
 def lower_start(bk: Backup) -> jax.Array:
-    """V0 = min(0, min r) / (1 - gamma) on live states, 0 on terminal ones: [S].
+    """V0 = min(0, r_min) / (1 - gamma) on live states, 0 on terminal ones: [S].
 
-    A lower bound of every value (the return of any policy is at least that of
-    the worst reward forever); 0 when gamma = 1. From below, values only rise,
-    and a sweep in the right order settles a deterministic path at once; from an
-    optimistic start (0 where V* < 0) the stale values of the states swept later
-    win the max and only decay by gamma per sweep.
+    r_min is the smallest expected reward of a step from a live state (with
+    state rewards: the smallest reward of entering a state). A lower bound of
+    every value (no policy collects less than r_min per step); 0 when gamma = 1.
+    From below, values only rise, and a sweep in the right order settles a
+    deterministic path at once; from an optimistic start (0 where V* < 0) the
+    stale values of the states swept later win the max and only decay by gamma
+    per sweep.
     """
     # state rewards rho [S] are indexed by the state entered: all of them count
     r = jnp.where(bk.live[None, :], bk.rew, jnp.inf) if bk.rew.ndim == 2 else bk.rew
@@ -99,7 +101,8 @@ def given_bands(order: jax.Array, S: int, size: int) -> Bands:
     b = banded.block_bands(full, size)
     nb = -(-n // size)
     w = jnp.arange(b.starts.shape[0], dtype=jnp.int32)
-    starts = jnp.where(w < nb, jnp.minimum(w * size, n), S).astype(jnp.int32)
+    # windows cover positions [0, n) only: starts[nb] = n ends the last one
+    starts = jnp.where(w <= nb, jnp.minimum(w * size, n), S).astype(jnp.int32)
     return b._replace(starts=starts, count=jnp.array(nb, jnp.int32))
 
 
@@ -123,33 +126,54 @@ def run(bk, L, x, bands, tol, max_sweeps, window):
 
 
 def reordered(
-    bk, v0, tol, max_sweeps, window, build, every, check=None, token=None, first=None
+    bk, v0, tol, max_sweeps, window, build, every, token, check=None, first=None
 ):
     """Banded sweeps with the order built by `build` before sweep 0 and rebuilt at
     the due sweeps after it (`next_due`), where `check` says so.
 
     `build(v, n, token) -> (bands, token)`: the bands for the values V [S]
     before sweep n; `check(v, n, token) -> bool` (cheap; default: always True);
-    `token` carries what they share (e.g. the last levels); `first(token)`: the
+    `token` carries what they share (e.g. the last levels; its initial value
+    has the structure of those `build` returns); `first(token) -> int`: the
     first due sweep of the doubling schedule (default 1).
 
-    Sweeps between due points run in an inner loop that carries only the values:
-    carried through a `lax.cond` every sweep, the layout (M * S entries) was
-    copied every sweep.
+    Each epoch rebuilds (if due) and then runs the sweeps up to the next due
+    point in an inner loop that carries only the values: carried through a
+    `lax.cond` every sweep, the layout (M * S entries) was copied every sweep.
+    `build` is traced once (the first order is the rebuild of epoch 0).
 
     Returns (V [S], sweeps, last change).
     """
+    S = v0.shape[0]
     A = bk.prob.shape[0]
-    bands, token = build(v0, jnp.array(0), token)
+    # a placeholder of the shapes `build` returns (identity order, no windows):
+    # epoch 0 replaces it before any sweep
+    shape = jax.eval_shape(build, v0, jnp.array(0, jnp.int32), token)[0]
+    ids = jnp.arange(S, dtype=jnp.int32)
+    bands = Bands(ids, ids, jnp.zeros_like(shape.starts), jnp.array(0, jnp.int32))
     L = banded.layout(bk, bands, window)
     x = banded.to_positions(v0, bands, window)
-    start = jnp.array(1) if first is None else first(token)
 
     def more(n, delta):
         return (n < max_sweeps) & (delta > tol)
 
     def epoch(c):
-        x, n, delta, bands, L, token = c
+        x, n, delta, bands, L, token, start = c
+        v = banded.to_states(x, bands)
+
+        def switch(token):
+            new, token = build(v, n, token)
+            x = banded.to_positions(v, new, window)
+            return x, new, banded.layout(bk, new, window), token
+
+        need = n == 0
+        if check is not None:
+            need |= check(v, n, token)
+        else:
+            need = jnp.array(True)
+        x, bands, L, token = lax.cond(need, switch, lambda t: (x, bands, L, t), token)
+        if first is not None:
+            start = jnp.where(n == 0, first(token), start)
         stop = next_due(n, every, start)
 
         def inner(ic):
@@ -160,27 +184,11 @@ def reordered(
         x, n, delta = lax.while_loop(
             lambda ic: more(ic[1], ic[2]) & (ic[1] < stop), inner, (x, n, delta)
         )
-
-        def rebuild(args):
-            x, bands, L, token = args
-            v = banded.to_states(x, bands)
-
-            def switch(token):
-                new, token = build(v, n, token)
-                x = banded.to_positions(v, new, window)
-                return x, new, banded.layout(bk, new, window), token
-
-            changed = True if check is None else check(v, n, token)
-            return lax.cond(changed, switch, lambda t: (x, bands, L, t), token)
-
-        x, bands, L, token = lax.cond(
-            more(n, delta), rebuild, lambda a: a, (x, bands, L, token)
-        )
-        return x, n, delta, bands, L, token
+        return x, n, delta, bands, L, token, start
 
     inf = jnp.array(jnp.inf, x.dtype)
-    c = lax.while_loop(
-        lambda c: more(c[1], c[2]), epoch, (x, jnp.array(0), inf, bands, L, token)
-    )
+    one = jnp.array(1, jnp.int32)
+    init = (x, jnp.array(0, jnp.int32), inf, bands, L, token, one)
+    c = lax.while_loop(lambda c: more(c[1], c[2]), epoch, init)
     x, n, delta, bands = c[:4]
     return banded.to_states(x, bands), n, delta
