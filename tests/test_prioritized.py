@@ -1,5 +1,5 @@
-"""Prioritized sweeping's planning loop (agents.sweeping.ps_sweep) against a plain-Python
-reference of Sutton & Barto's box "Prioritized sweeping for a deterministic
+"""Prioritized sweeping's planning loop (agents.sweeping.ps_sweep) against a plain
+Python reference of Sutton & Barto's box "Prioritized sweeping for a deterministic
 environment" (Section 8.4; Moore & Atkeson 1993): a heapq priority queue of
 pairs that keeps the higher priority of a pair already queued, threshold theta,
 predecessors from the learned model, and the model's expected update for
