@@ -155,7 +155,7 @@ def step(spec: Spec, env: World, state: AgentState, w) -> AgentState:
     flags = env.flags[s2]  # bit 0: terminal, bit 1: trials stop here
     # Observe.
     words = None
-    if st.uses_dyna:
+    if st.uses_dyna and st.planning_steps > 0:
         words = w[2 * (1 if K == 1 else 2) :].reshape(st.planning_steps, -1)
     tab, dy, n_seen, sw, backups = core.observe_core(
         spec, state, blk, s, a, r, s2, kc, flags & 1, alpha, nxt, words
