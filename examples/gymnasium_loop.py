@@ -133,6 +133,7 @@ def run(
         "seed": seed,
         "threshold": threshold,
         "episodes_to_threshold": reached,
+        "episodes": episode,
         "steps": steps,
         "last_return": last,
         "plans": int(state.stats.plans),
