@@ -8,13 +8,32 @@ modules import the helpers with `from conftest import ...`.
 
 from __future__ import annotations
 
+import gc
+
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 jax.config.update("jax_enable_x64", True)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _release_compiled_programs():
+    """Frees the programs a test module compiled, once it is done.
+
+    Every XLA:CPU executable holds memory mappings of its own, and a Linux process
+    may hold at most vm.max_map_count of them (65,530 by default): the whole suite
+    in one process compiles enough programs to pass that (seen: 38k mappings after
+    two test modules) and then crashes inside the compiler. Dropping JAX's caches
+    after each module releases them.
+    """
+    yield
+    jax.clear_caches()
+    gc.collect()
+
 
 # 2D: N, NE, E, SE, S, SW, W, NW, stay as (drow, dcol); 3D: N, E, S, W, up, down,
 # stay as (dlayer, drow, dcol). Written out again here on purpose.

@@ -216,6 +216,7 @@ def test_every_sweep_order_and_band_size_reaches_the_same_fixed_point():
     env, P, R, terminal = maze()
     mdp = env.to_mdp(gamma=0.95)
     vstar = oracle_vi(P, R, terminal, 0.95)
+    q_star = oracle_q(P, R, terminal, 0.95, vstar)
     tol = 1e-8
     vi_sol = mj.value_iteration(mdp, tol=tol)
     runs = {
@@ -233,7 +234,9 @@ def test_every_sweep_order_and_band_size_reaches_the_same_fixed_point():
         np.testing.assert_allclose(
             sol.values, vstar, atol=tol_bound(tol, 0.95), err_msg=name
         )
-        np.testing.assert_array_equal(sol.policy, vi_sol.policy, err_msg=name)
+        # the greedy action is optimal (equal-valued actions may differ from VI's)
+        taken = q_star[np.arange(len(vstar)), np.asarray(sol.policy)]
+        assert np.all(taken >= q_star.max(1) - 2 * tol_bound(tol, 0.95)), name
     assert int(runs["mfpt"].sweeps) < int(vi_sol.sweeps)
 
 

@@ -18,6 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import mfpt_jax as mj
 from mfpt_jax.agents import sweeping as pl
 from mfpt_jax.agents.model import canonical_slots
 
@@ -114,12 +115,8 @@ def library_driver(next_state, terminal, gamma, theta, n):
     def step(state, s, a, k, r):
         tab, sv, backups = state
         row = tab[s, a].at[lay.n0 + k].add(1).at[lay.r0 + k].add(r)
-        back = pl.backup_from(
-            pl.counts_of(row, lay), pl.rsums_of(row, lay), None, gamma, sv[ns[s, a], 1]
-        )
-        p = jnp.abs(back - row[0])
-        p = jnp.where(p > theta, p, 0.0)
-        tab = tab.at[s, a].set(row.at[lay.p].max(p))
+        row, (_, p) = pl.priority(tab[s], row, a, s, ns[s, a], sv, lay, gamma, theta)
+        tab = tab.at[s, a].set(row)
         sv = sv.at[s, 0].max(p)
         tab, sv, m = pl.ps_sweep(tab, sv, lay, pred, ns, gamma, theta, n)
         return tab, sv, backups + m
@@ -226,3 +223,38 @@ def test_ps_sweep_takes_the_lowest_index_pair_among_equal_priorities():
             break
     want = [(3, 1)] + [p for p in itertools.product(range(4), range(2)) if p != (3, 1)]
     assert order == want
+
+
+def test_with_alpha_one_the_real_pair_still_starts_the_queue_and_planning_pays():
+    """With alpha = 1 on a deterministic world the direct update already equals the
+    model backup, so a priority measured after it would be 0 and the queue would
+    never start (prioritized sweeping would be Q-learning). Measured against the
+    value before the update, as in the book, the planner backs up pairs, and it
+    reaches the shortest path in fewer real steps than Q-learning."""
+    env = mj.GridWorld.dyna_maze()
+    mdp = env.to_mdp(gamma=0.95)
+    keys = jax.random.split(jax.random.key(3), 8)
+
+    def run(algorithm, **kw):
+        cfg = mj.AgentConfig(
+            algorithm=algorithm,
+            alpha=1.0,
+            epsilon=0.1,
+            start_mode="start",
+            max_trial_steps=20_000,  # episodes end at the goal, as in the book
+            **kw,
+        )
+        return mj.train_batch(
+            keys,
+            mdp,
+            cfg,
+            start=env.start,
+            target=env.goal,
+            max_iterations=20_000,
+            eval_every=10,
+        )
+
+    ps = run("prioritized_sweeping", planning_steps=5)
+    ql = run("q_learning")
+    assert np.all(np.asarray(ps.backups) > 0)  # before the fix: 0, Q-learning's run
+    assert np.median(ps.iterations_to_optimal) < np.median(ql.iterations_to_optimal)

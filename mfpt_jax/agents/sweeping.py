@@ -71,12 +71,11 @@ def init_sv(q, terminal):
     return jnp.stack([jnp.zeros_like(v), v], -1)
 
 
-def backup_from(cnt, rs, nxt, gamma, v_next):
+def backup_from(cnt, rs, gamma, v_next):
     """sum_k p_hat (r_hat + gamma V[s'_k]) of a pair from its counts [..., K],
     reward sums [..., K] and successor values [..., K]."""
     total = jnp.maximum(cnt.sum(-1, keepdims=True), 1)
     r = rs / jnp.maximum(cnt, 1)
-    del nxt
     return jnp.sum(cnt / total * (r + gamma * v_next), -1)
 
 
@@ -125,7 +124,7 @@ def ps_sweep(
         a = jnp.argmax(row_s[:, p_col])
         nxt = next_state[s, a]
         new = backup_from(
-            counts_of(row_s[a], lay), rsums_of(row_s[a], lay), nxt, gamma, sv[nxt, 1]
+            counts_of(row_s[a], lay), rsums_of(row_s[a], lay), gamma, sv[nxt, 1]
         )
         row = row_s[a]
         row = row.at[0].set(jnp.where(go, new, row[0]))
@@ -143,7 +142,7 @@ def ps_sweep(
         cnt, rs = counts_of(prow, lay), rsums_of(prow, lay)
         seen = pv & (jnp.take_along_axis(cnt, pk[:, None], 1)[:, 0] > 0) & go
         pn = next_state[sb, ab]  # [P, K]
-        back = backup_from(cnt, rs, pn, gamma, sv[pn, 1])
+        back = backup_from(cnt, rs, gamma, sv[pn, 1])
         p = jnp.where(seen, jnp.abs(back - prow[:, 0]), 0.0)
         p = jnp.where(p > theta, p, 0.0)
         tab = tab.at[sb, ab, p_col].max(p)
@@ -174,25 +173,30 @@ def init(q, terminal, pred: Predecessors) -> SweepState:
 
 
 def priority(blk, row, a, s, nxt, sv, lay: Layout, gamma, theta):
-    """The real pair's priority through the updated model (Moore & Atkeson).
+    """The real pair's priority: its error through the updated model against the
+    value Q[s, a] had *before* this step's update (Moore & Atkeson; Sutton & Barto's
+    box computes P = |R + gamma max_a Q(S', a) - Q(S, A)| before any update of
+    Q(S, A)). Measured after the direct update instead, it is 0 whenever
+    alpha = 1 on a deterministic world, and the queue would never start.
 
     Equals::
 
-        p = |backup(s, a) - Q[s, a]|, or 0 when p <= theta
+        p = |backup(s, a) with the old V - Q_old[s, a]|, or 0 when p <= theta
         prio[s, a] = max(prio[s, a], p)
 
     Args:
       blk: float [A, C] rows of s before the step; row: float [C] the new row of
-        (s, a); nxt: int32 [K] successor of each slot of (s, a); sv: [S, 2].
+        (s, a); nxt: int32 [K] successor of each slot of (s, a); sv: [S, 2] the
+        queue's per-state summary before the step.
 
     Returns:
-      (row with its priority raised, (V(s), p) to push in `on_step`).
+      (row with its priority raised, (V(s) after the step, p) to push in
+      `on_step`).
     """
-    v_s = blk[:, 0].at[a].set(row[0]).max()
-    v_next = jnp.where(nxt == s, v_s, sv[nxt, 1])
-    back = backup_from(counts_of(row, lay), rsums_of(row, lay), nxt, gamma, v_next)
-    p = jnp.abs(back - row[0])
+    back = backup_from(counts_of(row, lay), rsums_of(row, lay), gamma, sv[nxt, 1])
+    p = jnp.abs(back - blk[a, 0])
     p = jnp.where(p > theta, p, 0.0)
+    v_s = blk[:, 0].at[a].set(row[0]).max()
     return row.at[lay.p].max(p), (v_s, p)
 
 
