@@ -17,7 +17,19 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from mfpt_jax import _checks, chain
+from mfpt_jax import _checks, _dense, _toytext, chain, precision
+from mfpt_jax._dense import to_mdptoolbox
+
+__all__ = [
+    "EVAL_METHODS",
+    "TabularMDP",
+    "bellman_backup",
+    "greedy",
+    "policy_chain",
+    "policy_evaluation",
+    "q_values",
+    "to_mdptoolbox",
+]
 
 
 class TabularMDP(NamedTuple):
@@ -125,52 +137,21 @@ class TabularMDP(NamedTuple):
         gamma=mdp.gamma)`, and `from_dense(*to_mdptoolbox(mdp), terminal=...,
         layout="ASS")`.
         """
-        _checks.choice(layout, "layout", ("SAS", "ASS"))
-        P = _checks.host_array(P, "P")
-        want = "[S, A, S]" if layout == "SAS" else "[A, S, S]"
-        square = (0, 2) if layout == "SAS" else (1, 2)
-        if P.ndim != 3 or P.shape[square[0]] != P.shape[square[1]]:
-            raise ValueError(
-                f"P must have shape {want} (layout {layout!r}), got shape {P.shape}"
-            )
-        if min(P.shape) < 1:
-            raise ValueError(
-                f"P must have at least one state and action, got shape {P.shape}"
-            )
-        _checks.entries(P.shape, "P", _checks.MAX_DENSE_ENTRIES)
-        if not np.issubdtype(P.dtype, np.number) or np.iscomplexobj(P):
-            raise TypeError(f"P must hold real numbers, got dtype {P.dtype}")
-        if layout == "ASS":
-            P = np.swapaxes(P, 0, 1)
-            R = _checks.host_array(R, "R")
-            if R.ndim == 3:
-                if R.shape != P.shape[1::-1] + P.shape[2:]:
-                    raise ValueError(
-                        f"R must have shape [S, A] or [A, S, S] = "
-                        f"{P.shape[1::-1] + P.shape[2:]} (layout 'ASS'), got "
-                        f"{R.shape}"
-                    )
-                R = np.swapaxes(R, 0, 1)
-        S, A, _ = P.shape
-        R = _checks.reward_array(R, (S, A, S), "R")
-        _checks.probabilities(P, axis=-1, name="P")
-        nonzero = P != 0
-        K = max(int(nonzero.sum(-1).max()), 1) if P.size else 1
-        # Stable sort puts nonzero successors first, in increasing state order.
-        order = np.argsort(~nonzero, axis=-1, kind="stable")[..., :K]
-        prob = np.take_along_axis(P, order, -1)
-        reward = np.take_along_axis(R, order, -1)
-        dtype = _checks.float_dtype(dtype, P)
-        return cls.from_successors(order, prob, reward, terminal, gamma, dtype)
+        next_state, prob, reward = _dense.compress(P, R, layout)
+        dtype = _checks.float_dtype(dtype, prob)
+        return cls.from_successors(next_state, prob, reward, terminal, gamma, dtype)
 
     @classmethod
     def from_gymnasium(cls, env, gamma=0.99, *, dtype=None) -> TabularMDP:
         """From a Gymnasium env exposing the toy-text table `env.unwrapped.P`
         (FrozenLake, CliffWalking, Taxi). Needs the `gym` extra; terminal states
         are found as `mfpt_jax.envs.gymnasium` documents."""
-        from mfpt_jax.envs.gymnasium import from_gymnasium
-
-        return from_gymnasium(env, gamma, dtype=dtype)
+        P, sizes = _toytext.env_table(env)
+        arrays = _toytext.successor_arrays(P, **sizes)
+        dtype = _checks.float_dtype(dtype, jnp.zeros(()))
+        mdp = cls.from_successors(*arrays, gamma, dtype)
+        precision.check_mdp(mdp, stacklevel=3)
+        return mdp
 
     def to_dense(self, dtype=None, *, with_terminal: bool = False):
         """The dense model: (P [S, A, S], R [S, A, S]), or (P, R, terminal [S])
@@ -188,75 +169,11 @@ class TabularMDP(NamedTuple):
             widened exactly, not recomputed.
           with_terminal: also return the bool [S] terminal mask.
         """
-        dtype = self.dtype if dtype is None else _dense_dtype(dtype)
-        S, A, _ = self.next_state.shape
-        rows = jnp.arange(S)[:, None, None]
-        cols = jnp.arange(A)[None, :, None]
-        prob = self.prob.astype(dtype)
-        P = jnp.zeros((S, A, S), dtype).at[rows, cols, self.next_state].add(prob)
-        PR = (
-            jnp.zeros((S, A, S), dtype)
-            .at[rows, cols, self.next_state]
-            .add(prob * self.reward.astype(dtype))
-        )
-        R = jnp.where(P > 0, PR / jnp.where(P > 0, P, 1), 0)
+        dtype = self.dtype if dtype is None else _dense.dense_dtype(dtype)
+        P, R = _dense.expand(self.next_state, self.prob, self.reward, dtype)
         if with_terminal:
             return P, R, self.terminal
         return P, R
-
-
-def _dense_dtype(dtype):
-    """A float dtype that JAX can hold as asked (no silent float64 -> float32)."""
-    try:
-        dt = np.dtype(dtype)
-    except TypeError:
-        raise TypeError(f"dtype must be a float dtype, got {dtype!r}") from None
-    if not np.issubdtype(dt, np.floating):
-        raise TypeError(f"dtype must be a float dtype, got {dt}")
-    if dt.itemsize == 8 and not jax.config.read("jax_enable_x64"):
-        raise ValueError(
-            "dtype float64 needs 64-bit JAX: set JAX_ENABLE_X64=1 or "
-            "jax.config.update('jax_enable_x64', True) first, or use "
-            "to_mdptoolbox(mdp) for float64 NumPy arrays"
-        )
-    return dt
-
-
-def to_mdptoolbox(mdp: TabularMDP) -> tuple[np.ndarray, np.ndarray]:
-    """The model in pymdptoolbox's form: (P [A, S, S], R [S, A]), float64 NumPy.
-
-    `R[s, a]` is the expected reward sum_k p_k r_k. Terminal states become
-    absorbing rows (`P[a, s, s] = 1` for every a) with reward 0, so their value
-    is 0 as in this library. Rows are renormalised in float64 (pymdptoolbox
-    checks that they sum to 1 to ~1e-15, which float32 probabilities miss).
-    Pass `float(mdp.gamma)` as the toolbox's discount:
-
-        P, R = mj.to_mdptoolbox(mdp)
-        vi = mdptoolbox.mdp.ValueIteration(P, R, float(mdp.gamma))
-
-    Args:
-      mdp: the model (S x S per action must fit in memory).
-
-    Returns:
-      (P [A, S, S], R [S, A]).
-    """
-    _checks.mdp(mdp)
-    S, A, K = mdp.next_state.shape
-    _checks.entries((A, S, S), "the dense model", _checks.MAX_DENSE_ENTRIES)
-    nxt = np.asarray(mdp.next_state)
-    prob = np.asarray(mdp.prob, np.float64)
-    reward = np.asarray(mdp.reward, np.float64)
-    term = np.asarray(mdp.terminal)
-    P = np.zeros((A, S, S))
-    s_idx = np.broadcast_to(np.arange(S)[:, None, None], nxt.shape)
-    a_idx = np.broadcast_to(np.arange(A)[None, :, None], nxt.shape)
-    np.add.at(P, (a_idx, s_idx, nxt), prob)
-    R = (prob * reward).sum(-1)
-    P[:, term, :] = 0.0
-    P[:, term, np.flatnonzero(term)] = 1.0
-    R[term] = 0.0
-    P /= P.sum(-1, keepdims=True)
-    return P, R
 
 
 def q_values(mdp: TabularMDP, values: jax.Array) -> jax.Array:

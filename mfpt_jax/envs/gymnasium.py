@@ -39,7 +39,6 @@ This module imports gymnasium; `mfpt_jax` itself never does at import time.
 from __future__ import annotations
 
 import numbers
-from collections.abc import Mapping, Sequence
 
 import jax.numpy as jnp
 import numpy as np
@@ -52,7 +51,7 @@ except ImportError as e:  # pragma: no cover - depends on the installed extras
         "mfpt_jax.envs.gymnasium needs gymnasium: pip install 'mfpt-jax[gym]'"
     ) from e
 
-from mfpt_jax import _checks, precision
+from mfpt_jax import _checks, _toytext, precision
 from mfpt_jax.envs.grid import GridWorld
 from mfpt_jax.envs.registration import ENV_ID, register_envs
 from mfpt_jax.mdp import TabularMDP
@@ -61,38 +60,6 @@ __all__ = ["ENV_ID", "GridWorldEnv", "from_gymnasium", "from_transition_table"]
 
 
 # -- Gymnasium in ------------------------------------------------------------------
-
-
-def _rows(table, name, length=None):
-    """A dict {0..n-1: x} or a sequence -> list of values, validated."""
-    if isinstance(table, Mapping):
-        keys = list(table.keys())
-        n = len(keys)
-        ok = all(
-            isinstance(k, numbers.Integral) and not isinstance(k, bool) for k in keys
-        ) and sorted(int(k) for k in keys) == list(range(n))
-        if not ok:
-            raise ValueError(f"{name} keys must be exactly 0..{n - 1}")
-        values = [table[k] for k in range(n)]
-    elif isinstance(table, Sequence) and not isinstance(table, str | bytes):
-        values = list(table)
-    else:
-        raise TypeError(
-            f"{name} must be a dict or list indexed by 0..n-1, got "
-            f"{type(table).__name__}"
-        )
-    if length is not None and len(values) != length:
-        raise ValueError(f"{name} must have {length} entries, got {len(values)}")
-    return values
-
-
-def _real(x, what):
-    if isinstance(x, bool | np.bool_) or not isinstance(x, numbers.Real):
-        raise TypeError(f"{what} must be a real number, got {x!r}")
-    x = float(x)
-    if not np.isfinite(x):
-        raise ValueError(f"{what} must be finite, got {x}")
-    return x
 
 
 def from_transition_table(
@@ -118,106 +85,9 @@ def from_transition_table(
       ValueError: inconsistent sizes, out-of-range states, negative or
         non-normalised probabilities, NaN/inf rewards.
     """
-    states = _rows(P, "P", num_states)
-    S = len(states)
-    if S == 0:
-        raise ValueError("P must describe at least one state")
-    entries = []  # (s, a, p, s', r, done)
-    A = None
-    for s, acts in enumerate(states):
-        acts = _rows(acts, f"P[{s}]", A if A is not None else num_actions)
-        if A is None:
-            A = len(acts)
-            if A == 0:
-                raise ValueError(f"P[{s}] must list at least one action")
-        for a, outcomes in enumerate(acts):
-            where = f"P[{s}][{a}]"
-            if isinstance(outcomes, str | bytes) or not isinstance(outcomes, Sequence):
-                raise TypeError(
-                    f"{where} must be a list of (prob, next_state, reward, "
-                    f"terminated) tuples, got {type(outcomes).__name__}"
-                )
-            if len(outcomes) == 0:
-                raise ValueError(f"{where} must list at least one outcome")
-            for i, out in enumerate(outcomes):
-                if isinstance(out, str | bytes) or not isinstance(out, Sequence):
-                    raise TypeError(
-                        f"{where}[{i}] must be a (prob, next_state, reward, "
-                        f"terminated) tuple, got {type(out).__name__}"
-                    )
-                if len(out) != 4:
-                    raise ValueError(
-                        f"{where}[{i}] must have 4 fields (prob, next_state, "
-                        f"reward, terminated), got {len(out)}"
-                    )
-                p, nxt, r, done = out
-                p = _real(p, f"{where}[{i}] probability")
-                if p < 0:
-                    raise ValueError(f"{where}[{i}] probability must be >= 0, got {p}")
-                if isinstance(nxt, bool | np.bool_) or not isinstance(
-                    nxt, numbers.Integral
-                ):
-                    raise TypeError(
-                        f"{where}[{i}] next_state must be an int, got {nxt!r}"
-                    )
-                if not 0 <= int(nxt) < S:
-                    raise ValueError(
-                        f"{where}[{i}] next_state must lie in [0, {S}), got {nxt}"
-                    )
-                r = _real(r, f"{where}[{i}] reward")
-                if not isinstance(done, bool | np.bool_) and not (
-                    isinstance(done, numbers.Integral) and int(done) in (0, 1)
-                ):
-                    raise TypeError(
-                        f"{where}[{i}] terminated must be a bool, got {done!r}"
-                    )
-                entries.append((s, a, p, int(nxt), r, bool(done)))
-            total = sum(e[2] for e in entries[-len(outcomes) :])
-            if abs(total - 1.0) > 1e-8:
-                raise ValueError(
-                    f"{where} probabilities must sum to 1 (within 1e-8), got {total!r}"
-                )
-    e = np.array([x[:2] + (x[3],) for x in entries], np.int64)  # s, a, s'
-    p = np.array([x[2] for x in entries], np.float64)
-    r = np.array([x[4] for x in entries], np.float64)
-    done = np.array([x[5] for x in entries], bool)
-    live = p > 0
-    e, p, r, done = e[live], p[live], r[live], done[live]
-    into_done = np.zeros(S, bool)
-    into_done[e[done, 2]] = True
-    into_live = np.zeros(S, bool)
-    into_live[e[~done, 2]] = True
-    terminal = into_done & ~into_live
-    mixed = into_done & into_live
-    n_states = S
-    if mixed.any():
-        n_states = S + 1  # one absorbing sink for the flagged entries
-        redirect = done & mixed[e[:, 2]]
-        e[redirect, 2] = S
-        terminal = np.append(terminal, True)
-    assert A is not None  # set by the first state (S >= 1)
-    # Merge duplicates (s, a, s'): probabilities add, rewards average by probability.
-    key = (e[:, 0] * A + e[:, 1]) * n_states + e[:, 2]
-    uniq, inv = np.unique(key, return_inverse=True)
-    mp = np.bincount(inv, p, len(uniq))
-    mr = np.bincount(inv, p * r, len(uniq)) / mp
-    us, rest = np.divmod(uniq, A * n_states)
-    ua, un = np.divmod(rest, n_states)
-    pair = us * A + ua
-    slot = np.arange(len(uniq)) - np.searchsorted(pair, pair)  # rank within the pair
-    K = int(slot.max()) + 1
-    next_state = np.repeat(np.arange(n_states), A * K).reshape(n_states, A, K)
-    prob = np.zeros((n_states, A, K))
-    reward = np.zeros((n_states, A, K))
-    next_state[us, ua, slot] = un
-    prob[us, ua, slot] = mp
-    reward[us, ua, slot] = mr
-    if n_states > S:
-        prob[S, :, 0] = 1.0  # the sink: a self-loop
-    # Renormalise the 1e-8 slack of float tables (FrozenLake's thirds).
-    prob /= prob.sum(-1, keepdims=True)
+    arrays = _toytext.successor_arrays(P, num_states, num_actions)
     dtype = _checks.float_dtype(dtype, jnp.zeros(()))
-    mdp = TabularMDP.from_successors(next_state, prob, reward, terminal, gamma, dtype)
+    mdp = TabularMDP.from_successors(*arrays, gamma, dtype)
     precision.check_mdp(mdp, stacklevel=3)
     return mdp
 
@@ -237,27 +107,7 @@ def from_gymnasium(env, gamma=0.99, *, dtype=None) -> TabularMDP:
       TypeError: the env has no transition table `P`.
       ValueError: the table is inconsistent with the env's spaces or invalid.
     """
-    base = getattr(env, "unwrapped", env)
-    P = getattr(base, "P", None)
-    if P is None:
-        raise TypeError(
-            f"env ({type(base).__name__}) has no transition table: from_gymnasium "
-            "needs env.unwrapped.P[s][a] = [(prob, next_state, reward, terminated)]"
-            ", as the toy-text envs (FrozenLake, CliffWalking, Taxi) expose"
-        )
-    sizes = {}
-    for name, space in (
-        ("num_states", getattr(base, "observation_space", None)),
-        ("num_actions", getattr(base, "action_space", None)),
-    ):
-        if space is not None:
-            if not isinstance(space, spaces.Discrete):
-                raise TypeError(
-                    f"env spaces must be Discrete, got {type(space).__name__}"
-                )
-            if int(space.start) != 0:
-                raise ValueError(f"env Discrete spaces must start at 0, got {space}")
-            sizes[name] = int(space.n)
+    P, sizes = _toytext.env_table(env)
     return from_transition_table(P, gamma, dtype=dtype, **sizes)
 
 
