@@ -9,6 +9,7 @@ import shutil
 import sys
 import time
 
+from mfpt_jax import _cli_report as _report
 from mfpt_jax import _cliargs as _args
 from mfpt_jax._cliargs import ALGORITHMS, UsageError, make_world, named_spec, spec_of
 from mfpt_jax.experiments import tables
@@ -26,57 +27,12 @@ def _budget(args, num_states, algorithm):
     return (args.max_iterations or max_it, args.eval_every or every)
 
 
-def format_table(summary, by=("algorithm",)) -> str:
-    """Plain-text table of medians [95 % interval] per group."""
-    return tables.text(summary, by)
-
-
-def _write_text(path, text):
-    with open(path, "w", newline="") as f:
-        f.write(text)
-
-
 def _use_dtype(args) -> None:
     """--dtype float64 turns on x64 before JAX computes anything."""
     if getattr(args, "dtype", None) == "float64":
         import jax
 
         jax.config.update("jax_enable_x64", True)
-
-
-def _plots(rows, out, title=""):
-    """Writes the standard figures of a results file; returns their paths."""
-    from mfpt_jax import experiments as ex
-    from mfpt_jax import plotting as pl
-
-    paths = []
-    summary = ex.summarize(rows)
-    sizes = sorted({s["num_states"] for s in summary})
-    if len(sizes) > 1:
-        paths.append(
-            pl.save(
-                pl.scaling_panels(summary, suptitle=title),
-                os.path.join(out, "scaling.png"),
-            )
-        )
-    largest = [s for s in summary if s["num_states"] == sizes[-1]]
-    order = {a: i for i, a in enumerate(ALGORITHMS)}
-    largest.sort(key=lambda s: order.get(s["algorithm"], 99))
-    for metric, name in (
-        ("iterations_to_optimal", "iterations.png"),
-        ("trials", "trials.png"),
-        ("compute_time_s", "compute.png"),
-    ):
-        if all(s.get(metric) == s.get(metric) for s in largest):  # no NaN
-            paths.append(
-                pl.save(
-                    pl.bars(largest, metric, title=f"{title} ({sizes[-1]} states)"),
-                    os.path.join(out, name),
-                )
-            )
-    big = [r for r in rows if r["num_states"] == sizes[-1]]
-    paths.append(pl.save(pl.curves(big), os.path.join(out, "curves.png")))
-    return paths
 
 
 def cmd_demo(args) -> int:
@@ -113,58 +69,14 @@ def cmd_demo(args) -> int:
     order = {a: i for i, a in enumerate(ALGORITHMS)}
     summary.sort(key=lambda s: order.get(s["algorithm"], 99))
     print()
-    print(format_table(summary))
-    _write_text(os.path.join(args.out, "summary.csv"), tables.csv_text(summary))
-    paths = _plots(rows, args.out, title=label)
+    print(_report.format_table(summary))
+    _report.write_text(os.path.join(args.out, "summary.csv"), tables.csv_text(summary))
+    paths = _report.plots(rows, args.out, title=label)
     if isinstance(env, GridWorld):  # a grid: maps of the learned policy
-        paths += _demo_maps(env, spec, rows, args.out)
+        paths += _report.demo_maps(env, spec, rows, args.out)
     print("\nwrote", results, "and", ", ".join(paths))
     print(f"demo finished in {time.perf_counter() - t0:.0f} s")
     return 0
-
-
-def _demo_maps(env, spec, rows, out):
-    """Landscape and policy of one MFPT-Q agent after training."""
-    import jax
-    import numpy as np
-
-    import mfpt_jax as mj
-    from mfpt_jax import agents
-    from mfpt_jax import experiments as ex
-    from mfpt_jax import plotting as pl
-
-    mdp = env.to_mdp(gamma=spec["gamma"])
-    r = next((r for r in rows if r["algorithm"] == "mfpt_q"), rows[0])
-    cfg = agents.AgentConfig(algorithm=r["algorithm"], **r["agent"])
-    res = agents.train(
-        jax.random.PRNGKey(r["seed"]),
-        mdp,
-        cfg,
-        start=env.start,
-        target=env.goal,
-        max_iterations=max(r["iterations_to_optimal"], 1),
-        eval_every=None,
-    )
-    policy = np.asarray(jax.numpy.argmax(res.q, axis=-1))
-    mu = np.asarray(mj.mfpt(mdp, policy, env.goal))
-    path = ex.rollout(mdp, policy, env.start, seed=0, max_steps=10 * env.num_states)
-    return [
-        pl.save(
-            pl.landscape(
-                env,
-                mu,
-                title=f"MFPT of the learned greedy policy "
-                f"({pl.NAMES.get(r['algorithm'])}, seed {r['seed']})",
-            ),
-            os.path.join(out, "landscape.png"),
-        ),
-        pl.save(
-            pl.policy_arrows(
-                env, policy, path, title="greedy policy and a sampled trajectory"
-            ),
-            os.path.join(out, "policy.png"),
-        ),
-    ]
 
 
 def cmd_train(args) -> int:
@@ -355,7 +267,7 @@ def cmd_sweep(args) -> int:
     except _cli_ray.SweepError as e:  # reported on stderr; the others are stored
         rows, status = e.rows, 1
     print()
-    print(format_table(ex.summarize(rows), by=("algorithm", "num_states")))
+    print(_report.format_table(ex.summarize(rows), by=("algorithm", "num_states")))
     return status
 
 
@@ -376,9 +288,9 @@ def cmd_plot(args) -> int:
         return 1
     os.makedirs(args.out, exist_ok=True)
     summary = ex.summarize(rows)
-    _write_text(os.path.join(args.out, "summary.csv"), tables.csv_text(summary))
-    print(format_table(summary, by=("algorithm", "num_states")))
-    paths = _plots(rows, args.out, title=args.title)
+    _report.write_text(os.path.join(args.out, "summary.csv"), tables.csv_text(summary))
+    print(_report.format_table(summary, by=("algorithm", "num_states")))
+    paths = _report.plots(rows, args.out, title=args.title)
     print("wrote", ", ".join(paths), "and", os.path.join(args.out, "summary.csv"))
     return 0
 
@@ -396,6 +308,3 @@ def cmd_summary(args) -> int:
     summary = ex.summarize(rows, by=by)
     print(tables.render(summary, args.format, by))
     return 0
-
-
-# -- parser --------------------------------------------------------------------

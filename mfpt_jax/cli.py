@@ -21,6 +21,7 @@ import argparse
 import os
 import sys
 
+from mfpt_jax import _cli_flags as _flags
 from mfpt_jax import _cli_ray
 from mfpt_jax import _cliargs as _args
 from mfpt_jax._cli_commands import (
@@ -30,8 +31,8 @@ from mfpt_jax._cli_commands import (
     cmd_sweep,
     cmd_train,
     default_budget,
-    format_table,
 )
+from mfpt_jax._cli_report import format_table
 from mfpt_jax._cliargs import ALGORITHMS, UsageError
 from mfpt_jax.experiments import tables
 
@@ -49,182 +50,6 @@ Reported figures (per seed, medians with 95 % intervals across seeds):
   compute     seconds of computation for those iterations (compile excluded)
 
 Start with `mfpt-jax demo`; every subcommand has its own --help."""
-
-
-# -- world and budget ----------------------------------------------------------
-
-
-def _named_world_args(g, map_flag=False):
-    """--movingai, --dyna-maze, --gym (and --map), at most one of them."""
-    x = g.add_mutually_exclusive_group()
-    if map_flag:
-        x.add_argument(
-            "--map",
-            metavar="FILE",
-            help="ASCII map file: '#' obstacle, '.' free, 'S' start, 'G' goal "
-            "(3D: layers separated by blank lines)",
-        )
-    x.add_argument(
-        "--movingai",
-        type=_args.movingai,
-        metavar="MAP[:SCEN[:I]]",
-        help="Moving AI benchmark problem I (default 0) of SCEN (default "
-        "MAP.scen): 8 moves, no corner cutting, octile costs, gamma 1 unless "
-        "--gamma; the bundled arena.map works by name",
-    )
-    x.add_argument(
-        "--dyna-maze",
-        type=_args.positive,
-        metavar="SCALE",
-        help="Sutton & Barto's Dyna maze, each cell a SCALE x SCALE block "
-        "(1: Example 8.1); gamma 0.95 unless --gamma",
-    )
-    x.add_argument(
-        "--gym",
-        metavar="ID",
-        help="a Gymnasium toy-text env, e.g. FrozenLake-v1 (needs the gym extra: "
-        "pip install 'mfpt-jax[gym]')",
-    )
-
-
-def _gamma_arg(g):
-    g.add_argument(
-        "--gamma",
-        type=float,
-        default=None,
-        help="discount (default: the world's: 0.95 for --dyna-maze, 1 for "
-        "--movingai, else 0.99)",
-    )
-
-
-def _world_args(p, default_size=None, single=True):
-    g = p.add_argument_group("world")
-    _named_world_args(g, map_flag=single)
-    if single:
-        g.add_argument(
-            "--size",
-            type=_args.size,
-            default=default_size,
-            metavar="RxC",
-            help="random obstacle grid, e.g. 20x20 or 8x8x8 (layers x rows x cols)"
-            + (
-                f" (default {'x'.join(map(str, default_size))})" if default_size else ""
-            ),
-        )
-    g.add_argument(
-        "--blocks",
-        action="store_true",
-        help="the built-in block world of the paper's Fig. 1 (2D) or two "
-        "walls (3D) at that resolution, instead of random obstacles",
-    )
-    g.add_argument(
-        "--density",
-        type=float,
-        default=0.2,
-        help="obstacle probability of random grids (default 0.2)",
-    )
-    g.add_argument("--map-seed", type=int, default=0, help="seed of the random map")
-    g.add_argument(
-        "--slip",
-        type=float,
-        default=0.0,
-        help="probability that a random action replaces the chosen one (default 0)",
-    )
-    _gamma_arg(g)
-    g.add_argument(
-        "--dtype",
-        choices=("float32", "float64"),
-        default=None,
-        help="float dtype of the model (default float32; float64 turns on JAX's "
-        "x64 mode for this run)",
-    )
-
-
-def _budget_args(p, timing_default=1):
-    g = p.add_argument_group("budget")
-    g.add_argument(
-        "--max-iterations",
-        type=_args.positive,
-        default=None,
-        help="real transitions per run (default: grows with the number "
-        "of states, see mfpt_jax.cli.default_budget)",
-    )
-    g.add_argument(
-        "--eval-every",
-        type=_args.positive,
-        default=None,
-        help="iterations between checks of the greedy policy (default: the "
-        "default budget / 1000, at least 50, see mfpt_jax.cli.default_budget)",
-    )
-    g.add_argument(
-        "--timing-repeats",
-        type=_args.nonnegative,
-        default=timing_default,
-        metavar="N",
-        help="reruns per seed to time the compute, compile excluded (median; 0 "
-        f"skips; default {timing_default})",
-    )
-
-
-def _process_args(p, default=None) -> None:
-    what = (
-        f"default {default}, the cores of this machine"
-        if default
-        else "default: JAX's devices as they are, one on a CPU"
-    )
-    p.add_argument(
-        "--cpu-devices",
-        type=_args.positive,
-        default=default,
-        metavar="N",
-        help=f"split the seeds over N host CPU devices (N cores; {what}); "
-        "results are the same for any N",
-    )
-    p.add_argument(
-        "--default-xla",
-        action="store_true",
-        help="leave XLA:CPU's small-while-loop limit at its default; without "
-        "it the limit is raised (mfpt_jax.agents.fast_cpu_loops: the same "
-        "results, 1.5-3x faster learner loops)",
-    )
-
-
-def _use_fast_cpu_loops(args) -> None:
-    """`agents.fast_cpu_loops()` for the commands that train, unless
-    --default-xla; a no-op (no warning) once JAX's backend has started, as when
-    `main` is called from a live session."""
-    if not hasattr(args, "default_xla"):
-        return
-    args.fast_cpu_loops = False
-    if not args.default_xla:
-        import warnings
-
-        from mfpt_jax import agents
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            args.fast_cpu_loops = agents.fast_cpu_loops()
-
-
-def _use_cpu_devices(n) -> None:
-    """Asks for n host CPU devices; JAX takes it only before its first
-    computation (a command run from a live session keeps the devices it has)."""
-    if n is None:
-        return
-    import warnings
-
-    import jax
-
-    try:
-        jax.config.update("jax_num_cpu_devices", int(n))
-    except RuntimeError:
-        if len(jax.devices("cpu")) != int(n):
-            warnings.warn(
-                f"--cpu-devices {n}: JAX has already started with "
-                f"{len(jax.devices('cpu'))} CPU device(s); keeping those",
-                RuntimeWarning,
-                stacklevel=2,
-            )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -267,10 +92,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     d.add_argument("--slip", type=float, default=0.0, help="slip probability")
     w = d.add_argument_group("world (default: the block world of --size)")
-    _named_world_args(w)
-    _gamma_arg(w)
+    _flags.named_world_args(w)
+    _flags.gamma_arg(w)
     d.add_argument("--quiet", action="store_true", help="no progress bar or lines")
-    _process_args(d, default=os.cpu_count() or 1)
+    _flags.process_args(d, default=os.cpu_count() or 1)
     d.set_defaults(func=cmd_demo)
 
     t = sub.add_parser(
@@ -283,18 +108,18 @@ def build_parser() -> argparse.ArgumentParser:
         "example: mfpt-jax train --size 20x20 --algorithm mfpt_q --seeds 4\n"
         "         mfpt-jax train --size 10x10 --plan-every 400 --json -",
     )
-    _world_args(t, default_size=(10, 10))
+    _flags.world_args(t, default_size=(10, 10))
     t.add_argument("--algorithm", choices=ALGORITHMS, default="mfpt_q")
     t.add_argument("--seeds", type=_args.positive, default=1, help="number of seeds")
     t.add_argument("--seed", type=_args.nonnegative, default=0, help="first seed")
-    _budget_args(t, timing_default=0)
+    _flags.budget_args(t, timing_default=0)
     t.add_argument(
         "--json",
         metavar="FILE",
         help="also write the results as JSON ('-': to stdout, the report then "
         "goes to stderr)",
     )
-    _process_args(t)
+    _flags.process_args(t)
     _args.add_agent_flags(t)
     t.set_defaults(func=cmd_train)
 
@@ -313,7 +138,7 @@ def build_parser() -> argparse.ArgumentParser:
         "configs x seeds; see mfpt_jax.experiments.sweepfile)\n"
         "then:    mfpt-jax plot results/sweep.jsonl --out results/plots",
     )
-    _world_args(s, single=False)
+    _flags.world_args(s, single=False)
     s.add_argument(
         "--sizes",
         type=_args.sizes,
@@ -340,9 +165,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="JSON-lines file (default: the sweep file's 'results', else "
         "results/sweep.jsonl)",
     )
-    _budget_args(s)
+    _flags.budget_args(s)
     s.add_argument("--quiet", action="store_true", help="no progress bar or lines")
-    _process_args(s)
+    _flags.process_args(s)
     _cli_ray.add_cli_args(s)
     _args.add_agent_flags(s)
     s.set_defaults(func=cmd_sweep)
@@ -390,14 +215,14 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    _use_fast_cpu_loops(args)  # before any JAX computation
+    _flags.use_fast_cpu_loops(args)  # before any JAX computation
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
     if getattr(args, "size", None) is None and args.command == "train" and not args.map:
         parser.error("train needs --map or --size")
     try:
-        _use_cpu_devices(getattr(args, "cpu_devices", None))
+        _flags.use_cpu_devices(getattr(args, "cpu_devices", None))
         return args.func(args)
     except KeyboardInterrupt:
         print(
