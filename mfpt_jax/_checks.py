@@ -130,7 +130,7 @@ def max_iterations(x, name="max_iterations"):
     """An int in [0, 2**31): iteration counters are int32."""
     if isinstance(x, bool) or not isinstance(x, numbers.Integral):
         raise TypeError(f"{name} must be an int, got {x!r}")
-    if not 0 <= x < 2**31:
+    if not 0 <= int(x) < 2**31:
         raise ValueError(
             f"{name} must lie in [0, 2**31 - 1] (iteration counters are int32), got {x}"
         )

@@ -27,6 +27,15 @@ def _budget(args, num_states, algorithm):
     return (args.max_iterations or max_it, args.eval_every or every)
 
 
+def _budget_functions(args, num_states):
+    """(max_iterations, eval_every) of a world of `num_states`, as functions of
+    (env spec, algorithm) for `experiments.grid`."""
+    return (
+        lambda env, algorithm: _budget(args, num_states, algorithm)[0],
+        lambda env, algorithm: _budget(args, num_states, algorithm)[1],
+    )
+
+
 def _use_dtype(args) -> None:
     """--dtype float64 turns on x64 before JAX computes anything."""
     if getattr(args, "dtype", None) == "float64":
@@ -127,10 +136,11 @@ def cmd_train(args) -> int:
     wall = time.perf_counter() - t0
     out = []
     for i, s in enumerate(seeds):
-        row = {
+        its_i = int(res.iterations_to_optimal[i])
+        row: dict[str, int | float] = {
             "seed": s,
             "converged": bool(res.converged[i]),
-            "iterations_to_optimal": int(res.iterations_to_optimal[i]),
+            "iterations_to_optimal": its_i,
             "trials": int(res.trials[i]),
             "backups": int(res.backups[i]),
         }
@@ -139,7 +149,7 @@ def cmd_train(args) -> int:
                 keys[i],
                 mdp,
                 cfg,
-                iterations=max(row["iterations_to_optimal"], 1),
+                iterations=max(its_i, 1),
                 start=env.start,
                 target=env.goal,
                 repeats=args.timing_repeats,
@@ -217,13 +227,15 @@ def _sweep_cells(args):
     for spec in (
         [named] if named is not None else [spec_of(args, s) for s in args.sizes]
     ):
-        S = make_world(spec).num_states
+        max_iterations, eval_every = _budget_functions(
+            args, make_world(spec).num_states
+        )
         cells += ex.grid(
             args.algorithms,
             [spec],
             range(args.seeds),
-            max_iterations=lambda e, a, S=S: _budget(args, S, a)[0],
-            eval_every=lambda e, a, S=S: _budget(args, S, a)[1],
+            max_iterations=max_iterations,
+            eval_every=eval_every,
             agent=agent,
             timing_repeats=args.timing_repeats,
             dtype=args.dtype,

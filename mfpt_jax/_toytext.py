@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numbers
 from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -47,7 +48,9 @@ def _real(x, what):
     return x
 
 
-def successor_arrays(P, num_states=None, num_actions=None):
+def successor_arrays(
+    P, num_states: int | None = None, num_actions: int | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Successor lists and terminal mask of a toy-text table, validated.
 
     Args:
@@ -165,7 +168,7 @@ def successor_arrays(P, num_states=None, num_actions=None):
     return next_state, prob, reward, terminal
 
 
-def env_table(env):
+def env_table(env) -> tuple[Any, dict[str, int]]:
     """The table `env.unwrapped.P` and the sizes its Discrete spaces give.
 
     Returns:

@@ -328,6 +328,7 @@ class Agent:
             terminal = jnp.zeros(S, bool)
         pred = None
         if st.uses_ps:
+            assert sup is not None  # refused above without one
             pred = sweeping.predecessors(sup.next_state, sup.terminal)
         lay = Layout(K=K, model=st.uses_model, prio=st.uses_ps)
         spec = Spec(st, S, A, lay, learned=sup is None, terminal_target=terminal_target)

@@ -257,10 +257,21 @@ class Static(NamedTuple):
     epsilon_fn: Any
     discounted: bool = False  # the MDP's gamma is known to be < 1 (set by train)
 
-    uses_model = property(lambda self: self.algorithm in _USES_MODEL)
-    uses_dyna = property(lambda self: self.algorithm in _USES_DYNA)
-    uses_mfpt = property(lambda self: self.algorithm in _USES_MFPT)
-    uses_ps = property(lambda self: self.algorithm in _USES_PS)
+    @property
+    def uses_model(self) -> bool:
+        return self.algorithm in _USES_MODEL
+
+    @property
+    def uses_dyna(self) -> bool:
+        return self.algorithm in _USES_DYNA
+
+    @property
+    def uses_mfpt(self) -> bool:
+        return self.algorithm in _USES_MFPT
+
+    @property
+    def uses_ps(self) -> bool:
+        return self.algorithm in _USES_PS
 
 
 class Hyper(NamedTuple):

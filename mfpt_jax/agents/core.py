@@ -149,6 +149,7 @@ def observe_core(
             new = new.at[lay.n0 + slot].add(one).at[lay.r0 + slot].add(one * r)
     push = None
     if st.uses_ps:
+        assert state.sweeping is not None  # uses_ps: init_state made one
         sv = state.sweeping.sv
         theta = state.hyper.ps_threshold
         new, push = sweeping.priority(blk, new, a, s, nxt_sa, sv, lay, gamma, theta)
@@ -156,6 +157,7 @@ def observe_core(
     backups, n_seen = c.backups, c.seen
     dy, sw = state.dyna, state.sweeping
     if st.uses_dyna and st.planning_steps > 0:
+        assert dy is not None  # uses_dyna: init_state made one
         tab, dy, n_seen = dyna.on_step(
             tab,
             lay,
@@ -173,6 +175,7 @@ def observe_core(
         )
         backups = backups + st.planning_steps
     if st.uses_ps:
+        assert sw is not None
         tab, sw, n = sweeping.on_step(
             tab,
             sw,
@@ -209,6 +212,7 @@ def plan(spec: Spec, state: AgentState, support: TabularMDP) -> AgentState:
     plans + 1, nothing pending."""
     c = Counters.of(state.counters)
     target = state.terminal if spec.terminal_target else state.target
+    assert state.mfpt is not None  # only MFPT learners plan
     tab, mf, n = mfpt_planner.plan(
         state.table,
         spec.layout,

@@ -109,7 +109,7 @@ def slots(spec: Spec) -> tuple[int, ...]:
     """Counter slots of one iteration's words: real step, then planning."""
     st, K = spec.static, spec.layout.K
     real = (0,) if K == 1 else (0, 1)
-    replay = ()
+    replay: tuple[int, ...] = ()
     if st.uses_dyna:
         per = dyna.words_per_step(K) // 2
         replay = tuple(range(2, 2 + per * st.planning_steps))
@@ -124,6 +124,7 @@ def sample_world(env: World, s, a, w, K: int):
       int32 [K]).
     """
     pw = row(row(env.world, s), a)  # [K, 4]: successor, reward, cdf, canon. slot
+    k: int | jax.Array
     if K == 1:
         k = 0
     else:

@@ -49,7 +49,8 @@ class Bands(NamedTuple):
     order: jax.Array  # int32 [S] states in sweep order
     pos: jax.Array  # int32 [S] its inverse: pos[order[i]] = i
     starts: jax.Array  # int32 [S + 1] window starts; starts[count] = S, the rest S
-    count: jax.Array  # int32 [] number of windows
+    # (the field shadows tuple.count, which NamedTuple typing cannot express)
+    count: jax.Array  # type: ignore[assignment]  # int32 [] number of windows
 
 
 def inverse(order: jax.Array) -> jax.Array:
@@ -163,6 +164,7 @@ def _window_values(L: Sorted, x: jax.Array, lo, W: int, A: int, K: int):
                     acc = pk * uk if acc is None else acc + pk * uk
             q = finish(acc, a)
             best = q if best is None else jnp.maximum(best, q)
+    assert best is not None  # A >= 1 actions
     return jnp.where(take(L.live), best, 0.0)
 
 

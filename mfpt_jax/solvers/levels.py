@@ -119,6 +119,7 @@ def main_successor(bk: Backup, policy: jax.Array):
         p = bk.prob[policy].T  # [K, S]
     else:  # [A, K, S]
         p = jnp.take_along_axis(bk.prob, policy[None, None, :], 0)[0]
+    base: int | jax.Array
     if bk.succ.ndim == 2:  # shared successors [K, S]
         succ, base = bk.succ, 0
     else:  # [A, K, S]: the policy's K slots

@@ -106,12 +106,12 @@ def _solve(mdp):
         pi = np.where(allowed[m.states, pi], pi, q.argmax(-1))
         if m.terminal.any():
             pi = _proper_tiebreak(mdp, m, allowed, pi, rtol)
-        pi = jnp.asarray(pi, jnp.int32)
-        v = np.asarray(policy_evaluation(mdp, pi))
+        pi_jax = jnp.asarray(pi, jnp.int32)
+        v = np.asarray(policy_evaluation(mdp, pi_jax))
         q = m.q(v)
         if not np.any(q > (v + m.tie_tol(v, rtol))[:, None]):
-            return pi, jnp.asarray(v)
-        pi = np.asarray(pi)
+            return pi_jax, jnp.asarray(v)
+        pi = np.asarray(pi_jax)
     warnings.warn(
         f"optimal_values: policy iteration did not settle in {_MAX_ROUNDS} rounds",
         RuntimeWarning,
