@@ -37,7 +37,9 @@ def test_pyproject_names_urls_classifiers_and_the_docs_and_type_check_extras():
     assert any("Python :: 3.11" in c for c in PROJECT["classifiers"])
     extras = PROJECT["optional-dependencies"]
     assert any(d.startswith("mypy") for d in extras["test"])
-    assert any(d.startswith("mkdocstrings[python]") for d in extras["docs"])
+    for extra in ("docs", "test"):  # the tests build the docs too
+        assert any(d.startswith("mkdocstrings[python]") for d in extras[extra])
+        assert any(d.startswith("mkdocs>") for d in extras[extra])
 
 
 def test_the_gymnasium_entry_point_names_a_function_that_registers_the_grid():
