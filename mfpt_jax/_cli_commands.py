@@ -131,6 +131,7 @@ def cmd_train(args) -> int:
             target=env.goal,
             max_iterations=max_it,
             eval_every=every,
+            progress=args.progress,
         )
     )
     wall = time.perf_counter() - t0

@@ -119,6 +119,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="also write the results as JSON ('-': to stdout, the report then "
         "goes to stderr)",
     )
+    t.add_argument(
+        "--progress",
+        action="store_true",
+        help="a progress bar (stderr) of the iterations of all seeds, advanced "
+        "at each evaluation point; the results are the same",
+    )
     _flags.process_args(t)
     _args.add_agent_flags(t)
     t.set_defaults(func=cmd_train)

@@ -4,8 +4,9 @@ Layout: `agent` (the functional `Agent`: init / act / observe / end_trial /
 greedy / model, learning from any environment), `core` (its state and the update
 every learner shares), the planner components `dyna`, `mfpt_planner`,
 `sweeping`, `table` (the packed storage), `model` (the learned model), `policy`
-(action choice), `step` / `learn` / `batch` (the compiled training loop on a
-known world, seeds in batches, timing), `online` (learning from a functional
+(action choice), `step` / `run` / `learn` / `batch` (the compiled training loop
+on a known world: its arguments prepared, the loop, seeds in batches, timing),
+`progress` (a tqdm bar fed from inside that loop), `online` (learning from a functional
 environment, evaluation by returns), `config`, `cpu`, `_random`.
 """
 

@@ -18,16 +18,27 @@ from jax.sharding import Mesh
 from jax.sharding import PartitionSpec as P
 
 from mfpt_jax import _checks
+from mfpt_jax.agents import progress as progress_lib
 from mfpt_jax.agents.config import AgentConfig
 from mfpt_jax.agents.learn import TrainResult, compiled_train, prepare, train_impl
 from mfpt_jax.mdp import TabularMDP
 
 
 @functools.partial(
-    jax.jit, static_argnames=("spec", "eval_every", "n_curve", "vmap_size", "mesh")
+    jax.jit,
+    static_argnames=("spec", "eval_every", "n_curve", "vmap_size", "mesh", "progress"),
 )
 def _train_batch(
-    keys, run, max_iterations, *, spec, eval_every, n_curve, vmap_size, mesh=None
+    keys,
+    run,
+    max_iterations,
+    *,
+    spec,
+    eval_every,
+    n_curve,
+    vmap_size,
+    mesh=None,
+    progress=False,
 ):
     def local(keys, run, max_iterations):
         one = functools.partial(
@@ -38,7 +49,20 @@ def _train_batch(
             eval_every=eval_every,
             n_curve=n_curve,
         )
-        return lax.map(one, keys, batch_size=vmap_size if vmap_size > 1 else None)
+        batch_size = vmap_size if vmap_size > 1 else None
+        if not progress:  # the program without callbacks
+            return lax.map(one, keys, batch_size=batch_size)
+        # Each seed reports its points as run i, its row in the padded batch.
+        if mesh is None:
+            first = 0
+        else:  # keys is this device's share of the seeds
+            first = lax.axis_index(mesh.axis_names[0]) * keys.shape[0]
+        ids = first + jnp.arange(keys.shape[0], dtype=jnp.int32)
+        return lax.map(
+            lambda ki: one(ki[0], progress=True, run_id=ki[1]),
+            (keys, ids),
+            batch_size=batch_size,
+        )
 
     if mesh is None:
         return local(keys, run, max_iterations)
@@ -91,7 +115,16 @@ def _batch_size(keys) -> int:
 
 
 def _run_batch(
-    keys, run, max_iterations, *, spec, eval_every, n_curve, vmap_size, mesh
+    keys,
+    run,
+    max_iterations,
+    *,
+    spec,
+    eval_every,
+    n_curve,
+    vmap_size,
+    mesh,
+    progress=False,
 ):
     """`_train_batch` over `mesh` (from `_seed_mesh`): the batch is padded (with
     copies of the first key) to a multiple of the device count and the padding
@@ -110,6 +143,7 @@ def _run_batch(
         n_curve=n_curve,
         vmap_size=vmap_size,
         mesh=mesh,
+        progress=progress,
     )
     return jax.tree_util.tree_map(lambda x: x[:B], out) if pad else out
 
@@ -126,6 +160,7 @@ def train_batch(
     v_star=None,
     vmap_size: int = 1,
     devices=None,
+    progress: bool = False,
 ) -> TrainResult:
     """Runs one agent per key; row i equals `train(keys[i], ...)`.
 
@@ -148,6 +183,8 @@ def train_batch(
       vmap_size: seeds advanced together, >= 1.
       devices: sequence of `jax.Device` to split the seeds over (at most B are
         used), or None for all of `jax.devices()`.
+      progress: one tqdm bar for all seeds (B x max_iterations iterations),
+        as for `train`.
       Others: as for `train`.
 
     Returns:
@@ -155,20 +192,25 @@ def train_batch(
       devices when there are several).
     """
     vmap_size = _checks.positive_int(vmap_size, "vmap_size")
-    mesh = _seed_mesh(devices, _batch_size(keys))  # checked before any tracing
+    progress = progress_lib.flag(progress)
+    B = _batch_size(keys)
+    mesh = _seed_mesh(devices, B)  # checked before any tracing
     spec, run, eval_every, n_curve = prepare(
         mdp, cfg, start, target, max_iterations, eval_every, v_star
     )
-    return _run_batch(
-        keys,
-        run,
-        max_iterations,
-        spec=spec,
-        eval_every=eval_every,
-        n_curve=n_curve,
-        vmap_size=vmap_size,
-        mesh=mesh,
-    )
+    with progress_lib.shown(B, max_iterations, progress):
+        out = _run_batch(
+            keys,
+            run,
+            max_iterations,
+            spec=spec,
+            eval_every=eval_every,
+            n_curve=n_curve,
+            vmap_size=vmap_size,
+            mesh=mesh,
+            progress=progress,
+        )
+        return jax.block_until_ready(out) if progress else out
 
 
 def time_train(

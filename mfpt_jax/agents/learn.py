@@ -10,54 +10,23 @@ the loop (`time_train`).
 
 from __future__ import annotations
 
-import math
-import warnings
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from jax import lax
 
-from mfpt_jax import _checks, chain
-from mfpt_jax.agents import _random, core, sweeping
+from mfpt_jax import chain
+from mfpt_jax.agents import _random, core
 from mfpt_jax.agents import policy as policy_lib
-from mfpt_jax.agents.config import AgentConfig, Hyper, Static, split_config
+from mfpt_jax.agents import progress as progress_lib
+from mfpt_jax.agents.config import AgentConfig, Static
 from mfpt_jax.agents.core import AgentState, Spec
 from mfpt_jax.agents.model import LearnedModel
-from mfpt_jax.agents.step import BLOCK, World, make_world, run_until
-from mfpt_jax.agents.table import Counters, Layout, model_of
+from mfpt_jax.agents.run import Run, UnreachableTargetWarning, prepare, spec_of
+from mfpt_jax.agents.step import BLOCK, World, run_until
+from mfpt_jax.agents.table import Counters, model_of
 from mfpt_jax.mdp import TabularMDP, policy_chain, policy_evaluation
-
-
-class UnreachableTargetWarning(UserWarning):
-    """The target cannot be reached from the start, or from any evaluated state:
-    every policy is then trivially optimal there, and `converged` says nothing
-    about learning."""
-
-
-def _warn_unreachable(mdp, target, start, start_given) -> None:
-    if not _checks.is_concrete(mdp.next_state, mdp.prob, mdp.terminal, target):
-        return
-    S, A, K = mdp.next_state.shape
-    reach = np.asarray(
-        chain.reaches(
-            mdp.next_state.reshape(S, A * K), mdp.prob.reshape(S, A * K), target
-        )
-    )
-    target = np.asarray(target)
-    if start_given and not reach[start]:
-        where = f"from the start state {start}"
-    elif not np.any(reach & ~target & ~np.asarray(mdp.terminal)):
-        where = "from any non-terminal state"
-    else:
-        return
-    warnings.warn(
-        f"the target cannot be reached {where}: every policy is trivially optimal "
-        "there, so `converged` will say nothing about learning",
-        UnreachableTargetWarning,
-        stacklevel=4,
-    )
 
 
 class TrainResult(NamedTuple):
@@ -77,22 +46,6 @@ class TrainResult(NamedTuple):
     curve_dq: jax.Array  # float [E] sup-norm change of Q since the previous point
     paper_iterations: jax.Array  # int32 [] first point with curve_dq < dq_tol, or -1
     model: LearnedModel | None  # final learned model (None for q_learning)
-
-
-class Run(NamedTuple):
-    """The arrays of one prepared run (what `prepare` builds; jit arguments)."""
-
-    world: World  # the true model and what sampling and evaluation need of it
-    hyper: Hyper  # float [] hyperparameters
-    target: jax.Array  # bool [S] MFPT target (trials end there too)
-    pred: sweeping.Predecessors | None  # reverse index (prioritized sweeping)
-
-
-def spec_of(st: Static, mdp: TabularMDP) -> Spec:
-    """The static structure of an agent learning on the slots of `mdp`."""
-    S, A, K = mdp.next_state.shape
-    lay = Layout(K=K, model=st.uses_model, prio=st.uses_ps)
-    return Spec(st, S, A, lay, learned=False, terminal_target=False)
 
 
 # ----------------------------------------------------------------------------------
@@ -154,8 +107,19 @@ def _evaluate(st: Static, env: World, q, last_policy, last_v):
     return jnp.maximum(gap, 0.0), policy, v
 
 
-def train_impl(key, run: Run, max_iterations, *, spec: Spec, eval_every, n_curve):
-    """One run (traceable; `train` is its compiled form)."""
+def train_impl(
+    key,
+    run: Run,
+    max_iterations,
+    *,
+    spec: Spec,
+    eval_every,
+    n_curve,
+    progress: bool = False,
+    run_id=0,
+):
+    """One run (traceable; `train` is its compiled form). With `progress`, each
+    evaluation point is reported as run `run_id` (`agents.progress`)."""
     st, env, hp = spec.static, run.world, run.hyper
     state = _init_state(spec, run, key)
     S = spec.num_states
@@ -164,6 +128,8 @@ def train_impl(key, run: Run, max_iterations, *, spec: Spec, eval_every, n_curve
     if eval_every is None:
         state = run_until(spec, env, state, max_iterations, BLOCK)
         it = state.stats.iterations
+        if progress:
+            progress_lib.point(run_id, it, jnp.array(False))
         return _result(spec, state, jnp.array(False), it, n_curve, None, -1)
 
     L = min(eval_every, BLOCK)
@@ -171,6 +137,9 @@ def train_impl(key, run: Run, max_iterations, *, spec: Spec, eval_every, n_curve
     gap0, pol0, v0 = _evaluate(
         st, env, q0, jnp.full(S, -1, jnp.int32), jnp.zeros(S, dtype)
     )
+    done0 = gap0 <= hp.tol * env.value_scale
+    if progress:
+        progress_lib.point(run_id, jnp.zeros((), jnp.int32), done0)
     neg = jnp.full(n_curve, -1, jnp.int32)
     curves = (
         neg.at[0].set(0),
@@ -181,7 +150,7 @@ def train_impl(key, run: Run, max_iterations, *, spec: Spec, eval_every, n_curve
     )
     carry = (
         state,
-        gap0 <= hp.tol * env.value_scale,
+        done0,
         jnp.ones((), jnp.int32),
         pol0,
         v0,
@@ -212,13 +181,18 @@ def train_impl(key, run: Run, max_iterations, *, spec: Spec, eval_every, n_curve
             cd.at[at].set(dq),
         )
         paper = jnp.where((paper < 0) & (dq < hp.dq_tol * env.value_scale), it, paper)
-        return (state, gap <= hp.tol * env.value_scale, e + 1, pol, v, q, curves, paper)
+        done = gap <= hp.tol * env.value_scale
+        if progress:
+            progress_lib.point(run_id, it, done)
+        return (state, done, e + 1, pol, v, q, curves, paper)
 
     state, done, _, _, _, _, curves, paper = lax.while_loop(cond, body, carry)
     return _result(spec, state, done, state.stats.iterations, n_curve, curves, paper)
 
 
-compiled_train = jax.jit(train_impl, static_argnames=("spec", "eval_every", "n_curve"))
+compiled_train = jax.jit(
+    train_impl, static_argnames=("spec", "eval_every", "n_curve", "progress")
+)
 
 
 def _trials(st: Static, state: AgentState):
@@ -265,61 +239,6 @@ def optimal_values(mdp: TabularMDP) -> jax.Array:
     return exact(mdp)
 
 
-def prepare(mdp, cfg, start, target, max_iterations, eval_every, v_star):
-    """Validates a run's arguments (plain Python, before any tracing) and builds
-    its arrays: (spec, Run, eval_every, n_curve)."""
-    _checks.mdp(mdp)
-    st, hp = split_config(cfg)
-    if _checks.is_concrete(mdp.gamma):
-        st = st._replace(discounted=bool(float(mdp.gamma) < 1.0))
-    S, A, K = mdp.next_state.shape
-    max_iterations = _checks.max_iterations(max_iterations)
-    if jnp.dtype(mdp.dtype).itemsize < 8 and S > 2**24:
-        # The packed world table stores successor indices in the model's float
-        # dtype; float32 holds integers exactly only up to 2**24.
-        raise ValueError(
-            f"a float32 model can have at most 2**24 = {2**24} states for the "
-            f"learners (successor indices are stored as floats), got {S}; use "
-            "float64 (JAX_ENABLE_X64=1)"
-        )
-    if eval_every is not None:
-        eval_every = _checks.positive_int(eval_every, "eval_every")
-    start_given = start is not None
-    if start is None:
-        if st.sampling == "episodic" and st.start_mode == "start":
-            raise ValueError('start_mode="start" needs a start state: pass start=')
-        start = 0
-    elif isinstance(start, bool) or not isinstance(start, int | np.integer):
-        raise TypeError(f"start must be a state index (int), got {start!r}")
-    elif not 0 <= start < S:
-        raise ValueError(f"start must be a state index in [0, {S}), got {start}")
-    target = mdp.terminal if target is None else _checks.target_mask(target, S)
-    if not bool(np.any(~np.asarray(mdp.terminal))):
-        raise ValueError("mdp must have at least one non-terminal state")
-    _warn_unreachable(mdp, target, int(start), start_given)
-    if v_star is None:
-        v_star = optimal_values(mdp)
-    v_star = jnp.asarray(v_star, mdp.dtype)
-    if v_star.shape != (S,):
-        raise ValueError(f"v_star must have shape ({S},), got {v_star.shape}")
-    pred = None
-    if st.uses_ps:
-        if not _checks.is_concrete(mdp.next_state, mdp.terminal):
-            raise ValueError(
-                "prioritized_sweeping needs a concrete mdp (its reverse "
-                "index is built on the host); call train outside jit"
-            )
-        pred = sweeping.predecessors(mdp.next_state, mdp.terminal)
-    world = make_world(mdp, target, jnp.asarray(start, jnp.int32), v_star, st=st)
-    hp = Hyper(*(jnp.asarray(x, mdp.dtype) for x in hp))
-    if eval_every is None:
-        n_curve = 1
-    else:
-        n_points = -(-max_iterations // eval_every) + 1
-        n_curve = 1 << max(0, math.ceil(math.log2(max(n_points, 1))))
-    return spec_of(st, mdp), Run(world, hp, target, pred), eval_every, n_curve
-
-
 def train(
     key,
     mdp: TabularMDP,
@@ -330,6 +249,7 @@ def train(
     max_iterations: int = 1_000_000,
     eval_every: int | None = 1000,
     v_star=None,
+    progress: bool = False,
 ) -> TrainResult:
     """Runs one agent until its greedy policy is optimal or `max_iterations`.
 
@@ -356,16 +276,23 @@ def train(
       max_iterations: cap on real transitions.
       eval_every: iterations between evaluations, or None.
       v_star: optimal values [S] if already known (default: `optimal_values`).
+      progress: show a tqdm bar of the iterations, advanced at each evaluation
+        point from inside the compiled loop (`agents.progress`); the result is
+        bitwise the same. The call then returns once the run has finished.
 
     Returns:
       A `TrainResult`.
     """
+    progress = progress_lib.flag(progress)
     spec, run, eval_every, n_curve = prepare(
         mdp, cfg, start, target, max_iterations, eval_every, v_star
     )
-    return compiled_train(
-        key, run, max_iterations, spec=spec, eval_every=eval_every, n_curve=n_curve
-    )
+    kw = dict(spec=spec, eval_every=eval_every, n_curve=n_curve)
+    if not progress:  # the program without callbacks
+        return compiled_train(key, run, max_iterations, **kw)
+    with progress_lib.shown(1, max_iterations, True):
+        out = compiled_train(key, run, max_iterations, progress=True, **kw)
+        return jax.block_until_ready(out)
 
 
 __all__ = [
