@@ -49,6 +49,41 @@ _CHILD = textwrap.dedent(
             out[f"{alg}_{B}_one_device_same"] = bool(
                 np.array_equal(np.asarray(local.q), np.asarray(res.q))
             )
+    # The progress bar over both devices: the padding seed reports nothing.
+    import tqdm
+
+    class Bar:
+        made = []
+
+        def __init__(self, total=None, **kw):
+            self.total, self.n, self.points = total, 0, []
+            Bar.made.append(self)
+
+        def set_postfix(self, refresh=True, **kw):
+            self.points.append(kw["iterations"])
+
+        def update(self, n):
+            self.n += n
+
+        def close(self):
+            pass
+
+    tqdm.tqdm = Bar
+    keys = jax.random.split(jax.random.key(3), 3)
+    kw = dict(target=env.goal, max_iterations=2000, eval_every=500)
+    cfg = agents.AgentConfig(algorithm="q_learning")
+    plain = agents.train_batch(keys, mdp, cfg, **kw)
+    shown = agents.train_batch(keys, mdp, cfg, progress=True, **kw)
+    out["progress_same"] = all(
+        np.array_equal(np.asarray(a), np.asarray(b))
+        for a, b in zip(jax.tree_util.tree_leaves(plain),
+                        jax.tree_util.tree_leaves(shown))
+    )
+    stops = [int(i) if c else 2000
+             for i, c in zip(plain.iterations_to_optimal, plain.converged)]
+    want = sum(1 + -(-s // 500) for s in stops)  # 0, then one per chunk of 500
+    out["progress_points"] = [len(Bar.made[0].points), want]
+    out["progress_bar"] = [Bar.made[0].total, Bar.made[0].n]
     out["time_train"] = agents.time_train(
         jax.random.split(jax.random.key(0), 3), mdp, agents.AgentConfig(),
         iterations=1000, target=env.goal, repeats=1,
@@ -100,6 +135,13 @@ def test_seeds_split_over_two_devices_equal_single_runs_bitwise(two_devices, alg
 @pytest.mark.parametrize("alg", ["q_learning", "mfpt_dyna"])
 def test_an_even_batch_lives_on_both_devices(two_devices, alg):
     assert two_devices[f"{alg}_4_devices"] == 2
+
+
+def test_the_progress_bar_counts_each_seed_once_over_two_devices(two_devices):
+    assert two_devices["progress_same"]
+    got, want = two_devices["progress_points"]
+    assert got == want
+    assert two_devices["progress_bar"] == [3 * 2000, 3 * 2000]
 
 
 def test_sweeps_and_timing_run_on_two_devices(two_devices):
