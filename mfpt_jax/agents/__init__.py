@@ -4,10 +4,10 @@ Layout: `agent` (the functional `Agent`: init / act / observe / end_trial /
 greedy / model, learning from any environment), `core` (its state and the update
 every learner shares), the planner components `dyna`, `mfpt_planner`,
 `sweeping`, `table` (the packed storage), `model` (the learned model), `policy`
-(action choice), `step` / `run` / `learn` / `batch` (the compiled training loop
-on a known world: its arguments prepared, the loop, seeds in batches, timing),
-`progress` (a tqdm bar fed from inside that loop), `online` (learning from a functional
-environment, evaluation by returns), `config`, `cpu`, `_random`.
+(action choice), `step` / `learn` / `batch` (the compiled training loop on a
+known world, seeds in batches, timing), `progress` (a tqdm bar fed from inside
+that loop), `reach` (the unreachable-target warning), `online` (learning from a
+functional environment, evaluation by returns), `config`, `cpu`, `_random`.
 """
 
 from mfpt_jax.agents.agent import Agent

@@ -10,22 +10,26 @@ the loop (`time_train`).
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import lax
 
-from mfpt_jax import chain
-from mfpt_jax.agents import _random, core
+from mfpt_jax import _checks, chain
+from mfpt_jax.agents import _random, core, sweeping
 from mfpt_jax.agents import policy as policy_lib
-from mfpt_jax.agents import progress as progress_lib
-from mfpt_jax.agents.config import AgentConfig, Static
+from mfpt_jax.agents.config import AgentConfig, Hyper, Static, split_config
 from mfpt_jax.agents.core import AgentState, Spec
 from mfpt_jax.agents.model import LearnedModel
-from mfpt_jax.agents.run import Run, UnreachableTargetWarning, prepare, spec_of
-from mfpt_jax.agents.step import BLOCK, World, run_until
-from mfpt_jax.agents.table import Counters, model_of
+from mfpt_jax.agents.progress import flag as progress_flag
+from mfpt_jax.agents.progress import point as report_point
+from mfpt_jax.agents.progress import shown as progress_shown
+from mfpt_jax.agents.reach import UnreachableTargetWarning, warn_unreachable
+from mfpt_jax.agents.step import BLOCK, World, make_world, run_until
+from mfpt_jax.agents.table import Counters, Layout, model_of
 from mfpt_jax.mdp import TabularMDP, policy_chain, policy_evaluation
 
 
@@ -46,6 +50,22 @@ class TrainResult(NamedTuple):
     curve_dq: jax.Array  # float [E] sup-norm change of Q since the previous point
     paper_iterations: jax.Array  # int32 [] first point with curve_dq < dq_tol, or -1
     model: LearnedModel | None  # final learned model (None for q_learning)
+
+
+class Run(NamedTuple):
+    """The arrays of one prepared run (what `prepare` builds; jit arguments)."""
+
+    world: World  # the true model and what sampling and evaluation need of it
+    hyper: Hyper  # float [] hyperparameters
+    target: jax.Array  # bool [S] MFPT target (trials end there too)
+    pred: sweeping.Predecessors | None  # reverse index (prioritized sweeping)
+
+
+def spec_of(st: Static, mdp: TabularMDP) -> Spec:
+    """The static structure of an agent learning on the slots of `mdp`."""
+    S, A, K = mdp.next_state.shape
+    lay = Layout(K=K, model=st.uses_model, prio=st.uses_ps)
+    return Spec(st, S, A, lay, learned=False, terminal_target=False)
 
 
 # ----------------------------------------------------------------------------------
@@ -129,7 +149,7 @@ def train_impl(
         state = run_until(spec, env, state, max_iterations, BLOCK)
         it = state.stats.iterations
         if progress:
-            progress_lib.point(run_id, it, jnp.array(False))
+            report_point(run_id, it, jnp.array(False))
         return _result(spec, state, jnp.array(False), it, n_curve, None, -1)
 
     L = min(eval_every, BLOCK)
@@ -139,7 +159,7 @@ def train_impl(
     )
     done0 = gap0 <= hp.tol * env.value_scale
     if progress:
-        progress_lib.point(run_id, jnp.zeros((), jnp.int32), done0)
+        report_point(run_id, jnp.zeros((), jnp.int32), done0)
     neg = jnp.full(n_curve, -1, jnp.int32)
     curves = (
         neg.at[0].set(0),
@@ -183,7 +203,7 @@ def train_impl(
         paper = jnp.where((paper < 0) & (dq < hp.dq_tol * env.value_scale), it, paper)
         done = gap <= hp.tol * env.value_scale
         if progress:
-            progress_lib.point(run_id, it, done)
+            report_point(run_id, it, done)
         return (state, done, e + 1, pol, v, q, curves, paper)
 
     state, done, _, _, _, _, curves, paper = lax.while_loop(cond, body, carry)
@@ -239,6 +259,61 @@ def optimal_values(mdp: TabularMDP) -> jax.Array:
     return exact(mdp)
 
 
+def prepare(mdp, cfg, start, target, max_iterations, eval_every, v_star):
+    """Validates a run's arguments (plain Python, before any tracing) and builds
+    its arrays: (spec, Run, eval_every, n_curve)."""
+    _checks.mdp(mdp)
+    st, hp = split_config(cfg)
+    if _checks.is_concrete(mdp.gamma):
+        st = st._replace(discounted=bool(float(mdp.gamma) < 1.0))
+    S, A, K = mdp.next_state.shape
+    max_iterations = _checks.max_iterations(max_iterations)
+    if jnp.dtype(mdp.dtype).itemsize < 8 and S > 2**24:
+        # The packed world table stores successor indices in the model's float
+        # dtype; float32 holds integers exactly only up to 2**24.
+        raise ValueError(
+            f"a float32 model can have at most 2**24 = {2**24} states for the "
+            f"learners (successor indices are stored as floats), got {S}; use "
+            "float64 (JAX_ENABLE_X64=1)"
+        )
+    if eval_every is not None:
+        eval_every = _checks.positive_int(eval_every, "eval_every")
+    start_given = start is not None
+    if start is None:
+        if st.sampling == "episodic" and st.start_mode == "start":
+            raise ValueError('start_mode="start" needs a start state: pass start=')
+        start = 0
+    elif isinstance(start, bool) or not isinstance(start, int | np.integer):
+        raise TypeError(f"start must be a state index (int), got {start!r}")
+    elif not 0 <= start < S:
+        raise ValueError(f"start must be a state index in [0, {S}), got {start}")
+    target = mdp.terminal if target is None else _checks.target_mask(target, S)
+    if not bool(np.any(~np.asarray(mdp.terminal))):
+        raise ValueError("mdp must have at least one non-terminal state")
+    warn_unreachable(mdp, target, int(start), start_given)
+    if v_star is None:
+        v_star = optimal_values(mdp)
+    v_star = jnp.asarray(v_star, mdp.dtype)
+    if v_star.shape != (S,):
+        raise ValueError(f"v_star must have shape ({S},), got {v_star.shape}")
+    pred = None
+    if st.uses_ps:
+        if not _checks.is_concrete(mdp.next_state, mdp.terminal):
+            raise ValueError(
+                "prioritized_sweeping needs a concrete mdp (its reverse "
+                "index is built on the host); call train outside jit"
+            )
+        pred = sweeping.predecessors(mdp.next_state, mdp.terminal)
+    world = make_world(mdp, target, jnp.asarray(start, jnp.int32), v_star, st=st)
+    hp = Hyper(*(jnp.asarray(x, mdp.dtype) for x in hp))
+    if eval_every is None:
+        n_curve = 1
+    else:
+        n_points = -(-max_iterations // eval_every) + 1
+        n_curve = 1 << max(0, math.ceil(math.log2(max(n_points, 1))))
+    return spec_of(st, mdp), Run(world, hp, target, pred), eval_every, n_curve
+
+
 def train(
     key,
     mdp: TabularMDP,
@@ -283,15 +358,24 @@ def train(
     Returns:
       A `TrainResult`.
     """
-    progress = progress_lib.flag(progress)
+    progress = progress_flag(progress)
     spec, run, eval_every, n_curve = prepare(
         mdp, cfg, start, target, max_iterations, eval_every, v_star
     )
-    kw = dict(spec=spec, eval_every=eval_every, n_curve=n_curve)
     if not progress:  # the program without callbacks
-        return compiled_train(key, run, max_iterations, **kw)
-    with progress_lib.shown(1, max_iterations, True):
-        out = compiled_train(key, run, max_iterations, progress=True, **kw)
+        return compiled_train(
+            key, run, max_iterations, spec=spec, eval_every=eval_every, n_curve=n_curve
+        )
+    with progress_shown(1, max_iterations, True):
+        out = compiled_train(
+            key,
+            run,
+            max_iterations,
+            spec=spec,
+            eval_every=eval_every,
+            n_curve=n_curve,
+            progress=True,
+        )
         return jax.block_until_ready(out)
 
 
