@@ -5,8 +5,9 @@ greedy / model, learning from any environment), `core` (its state and the update
 every learner shares), the planner components `dyna`, `mfpt_planner`,
 `sweeping`, `table` (the packed storage), `model` (the learned model), `policy`
 (action choice), `step` / `learn` / `batch` (the compiled training loop on a
-known world, seeds in batches, timing), `online` (learning from a functional
-environment, evaluation by returns), `config`, `cpu`, `_random`.
+known world, seeds in batches, timing), `progress` (a tqdm bar fed from inside
+that loop), `reach` (the unreachable-target warning), `online` (learning from a
+functional environment, evaluation by returns), `config`, `cpu`, `_random`.
 """
 
 from mfpt_jax.agents.agent import Agent

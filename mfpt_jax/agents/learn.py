@@ -11,7 +11,6 @@ the loop (`time_train`).
 from __future__ import annotations
 
 import math
-import warnings
 from typing import NamedTuple
 
 import jax
@@ -25,39 +24,13 @@ from mfpt_jax.agents import policy as policy_lib
 from mfpt_jax.agents.config import AgentConfig, Hyper, Static, split_config
 from mfpt_jax.agents.core import AgentState, Spec
 from mfpt_jax.agents.model import LearnedModel
+from mfpt_jax.agents.progress import flag as progress_flag
+from mfpt_jax.agents.progress import point as report_point
+from mfpt_jax.agents.progress import shown as progress_shown
+from mfpt_jax.agents.reach import UnreachableTargetWarning, warn_unreachable
 from mfpt_jax.agents.step import BLOCK, World, make_world, run_until
 from mfpt_jax.agents.table import Counters, Layout, model_of
 from mfpt_jax.mdp import TabularMDP, policy_chain, policy_evaluation
-
-
-class UnreachableTargetWarning(UserWarning):
-    """The target cannot be reached from the start, or from any evaluated state:
-    every policy is then trivially optimal there, and `converged` says nothing
-    about learning."""
-
-
-def _warn_unreachable(mdp, target, start, start_given) -> None:
-    if not _checks.is_concrete(mdp.next_state, mdp.prob, mdp.terminal, target):
-        return
-    S, A, K = mdp.next_state.shape
-    reach = np.asarray(
-        chain.reaches(
-            mdp.next_state.reshape(S, A * K), mdp.prob.reshape(S, A * K), target
-        )
-    )
-    target = np.asarray(target)
-    if start_given and not reach[start]:
-        where = f"from the start state {start}"
-    elif not np.any(reach & ~target & ~np.asarray(mdp.terminal)):
-        where = "from any non-terminal state"
-    else:
-        return
-    warnings.warn(
-        f"the target cannot be reached {where}: every policy is trivially optimal "
-        "there, so `converged` will say nothing about learning",
-        UnreachableTargetWarning,
-        stacklevel=4,
-    )
 
 
 class TrainResult(NamedTuple):
@@ -154,8 +127,19 @@ def _evaluate(st: Static, env: World, q, last_policy, last_v):
     return jnp.maximum(gap, 0.0), policy, v
 
 
-def train_impl(key, run: Run, max_iterations, *, spec: Spec, eval_every, n_curve):
-    """One run (traceable; `train` is its compiled form)."""
+def train_impl(
+    key,
+    run: Run,
+    max_iterations,
+    *,
+    spec: Spec,
+    eval_every,
+    n_curve,
+    progress: bool = False,
+    run_id=0,
+):
+    """One run (traceable; `train` is its compiled form). With `progress`, each
+    evaluation point is reported as run `run_id` (`agents.progress`)."""
     st, env, hp = spec.static, run.world, run.hyper
     state = _init_state(spec, run, key)
     S = spec.num_states
@@ -164,6 +148,8 @@ def train_impl(key, run: Run, max_iterations, *, spec: Spec, eval_every, n_curve
     if eval_every is None:
         state = run_until(spec, env, state, max_iterations, BLOCK)
         it = state.stats.iterations
+        if progress:
+            report_point(run_id, it, jnp.array(False))
         return _result(spec, state, jnp.array(False), it, n_curve, None, -1)
 
     L = min(eval_every, BLOCK)
@@ -171,6 +157,9 @@ def train_impl(key, run: Run, max_iterations, *, spec: Spec, eval_every, n_curve
     gap0, pol0, v0 = _evaluate(
         st, env, q0, jnp.full(S, -1, jnp.int32), jnp.zeros(S, dtype)
     )
+    done0 = gap0 <= hp.tol * env.value_scale
+    if progress:
+        report_point(run_id, jnp.zeros((), jnp.int32), done0)
     neg = jnp.full(n_curve, -1, jnp.int32)
     curves = (
         neg.at[0].set(0),
@@ -181,7 +170,7 @@ def train_impl(key, run: Run, max_iterations, *, spec: Spec, eval_every, n_curve
     )
     carry = (
         state,
-        gap0 <= hp.tol * env.value_scale,
+        done0,
         jnp.ones((), jnp.int32),
         pol0,
         v0,
@@ -212,13 +201,18 @@ def train_impl(key, run: Run, max_iterations, *, spec: Spec, eval_every, n_curve
             cd.at[at].set(dq),
         )
         paper = jnp.where((paper < 0) & (dq < hp.dq_tol * env.value_scale), it, paper)
-        return (state, gap <= hp.tol * env.value_scale, e + 1, pol, v, q, curves, paper)
+        done = gap <= hp.tol * env.value_scale
+        if progress:
+            report_point(run_id, it, done)
+        return (state, done, e + 1, pol, v, q, curves, paper)
 
     state, done, _, _, _, _, curves, paper = lax.while_loop(cond, body, carry)
     return _result(spec, state, done, state.stats.iterations, n_curve, curves, paper)
 
 
-compiled_train = jax.jit(train_impl, static_argnames=("spec", "eval_every", "n_curve"))
+compiled_train = jax.jit(
+    train_impl, static_argnames=("spec", "eval_every", "n_curve", "progress")
+)
 
 
 def _trials(st: Static, state: AgentState):
@@ -296,7 +290,7 @@ def prepare(mdp, cfg, start, target, max_iterations, eval_every, v_star):
     target = mdp.terminal if target is None else _checks.target_mask(target, S)
     if not bool(np.any(~np.asarray(mdp.terminal))):
         raise ValueError("mdp must have at least one non-terminal state")
-    _warn_unreachable(mdp, target, int(start), start_given)
+    warn_unreachable(mdp, target, int(start), start_given)
     if v_star is None:
         v_star = optimal_values(mdp)
     v_star = jnp.asarray(v_star, mdp.dtype)
@@ -330,6 +324,7 @@ def train(
     max_iterations: int = 1_000_000,
     eval_every: int | None = 1000,
     v_star=None,
+    progress: bool = False,
 ) -> TrainResult:
     """Runs one agent until its greedy policy is optimal or `max_iterations`.
 
@@ -356,16 +351,32 @@ def train(
       max_iterations: cap on real transitions.
       eval_every: iterations between evaluations, or None.
       v_star: optimal values [S] if already known (default: `optimal_values`).
+      progress: show a tqdm bar of the iterations, advanced at each evaluation
+        point from inside the compiled loop (`agents.progress`); the result is
+        bitwise the same. The call then returns once the run has finished.
 
     Returns:
       A `TrainResult`.
     """
+    progress = progress_flag(progress)
     spec, run, eval_every, n_curve = prepare(
         mdp, cfg, start, target, max_iterations, eval_every, v_star
     )
-    return compiled_train(
-        key, run, max_iterations, spec=spec, eval_every=eval_every, n_curve=n_curve
-    )
+    if not progress:  # the program without callbacks
+        return compiled_train(
+            key, run, max_iterations, spec=spec, eval_every=eval_every, n_curve=n_curve
+        )
+    with progress_shown(1, max_iterations, True):
+        out = compiled_train(
+            key,
+            run,
+            max_iterations,
+            spec=spec,
+            eval_every=eval_every,
+            n_curve=n_curve,
+            progress=True,
+        )
+        return jax.block_until_ready(out)
 
 
 __all__ = [
