@@ -33,7 +33,7 @@ import numpy as np
 from jax import lax
 
 from mfpt_jax import _checks
-from mfpt_jax.agents import _random, core, dyna, sweeping
+from mfpt_jax.agents import _random, core, dyna, level_plan, sweeping
 from mfpt_jax.agents.config import AgentConfig, Hyper, split_config
 from mfpt_jax.agents.core import AgentState, Spec
 from mfpt_jax.agents.model import find_slot, learned_mdp
@@ -330,7 +330,20 @@ class Agent:
         if st.uses_ps:
             pred = sweeping.predecessors(sup.next_state, sup.terminal)
         lay = Layout(K=K, model=st.uses_model, prio=st.uses_ps)
-        spec = Spec(st, S, A, lay, learned=sup is None, terminal_target=terminal_target)
+        depth = 1
+        if st.uses_mfpt and st.plan_order == "levels":
+            depth = level_plan.LEARNED_DEPTH
+            if sup is not None:
+                depth = level_plan.support_depth(sup.next_state, sup.terminal)
+        spec = Spec(
+            st,
+            S,
+            A,
+            lay,
+            learned=sup is None,
+            terminal_target=terminal_target,
+            plan_depth=depth,
+        )
         hyper = Hyper(*(jnp.asarray(x, dtype) for x in hp))
         params = AgentParams(
             successors, terminal, target, jnp.asarray(gamma, dtype), hyper, pred

@@ -24,7 +24,7 @@ EVAL_METHODS = ("auto", "dense", "jacobi")
 # Old names, still accepted: "iterative" was block Gauss-Seidel for the MFPT solve
 # and Jacobi for policy evaluation.
 _ALIASES = {"mfpt_method": "block_gs", "eval_method": "jacobi"}
-PLAN_ORDERS = ("mfpt", "index", "random", "reverse")
+PLAN_ORDERS = ("mfpt", "index", "random", "reverse", "levels")
 
 # An algorithm is the real-experience Q update plus a tuple of planner components
 # (modules of mfpt_jax.agents): "dyna" (Dyna replay), "mfpt" (mfpt_planner: the
@@ -114,6 +114,11 @@ class AgentConfig:
         "index" (state index), "random" (a fresh random permutation each time the
         order is recomputed), "reverse" (decreasing MFPT, unreachable first). The
         ablation of the paper's claim that the ordering is what accelerates.
+        "levels": increasing hop level of the same greedy policy (steps to the
+        target along each state's most frequent outcome, by breadth-first
+        search; `agents.level_plan`), a plan whose cost is linear in S; equal
+        to the MFPT order on deterministic chains up to ties, see
+        `level_plan` for where it differs.
       plan_tol: None (the authors' code: exactly `sweeps_per_plan` sweeps per
         plan) or the paper's literal Algorithm 1: each plan repeats {MFPT order
         of the current greedy policy; one sweep} until the sup-norm change of V

@@ -32,6 +32,7 @@ class Spec(NamedTuple):
     layout: Layout  # packed-table columns (K successor slots)
     learned: bool  # successor slots filled from observations (no support)
     terminal_target: bool  # the MFPT target is the set of states known terminal
+    plan_depth: int = 1  # predecessor-table depth of the "levels" plan order
 
 
 class AgentState(NamedTuple):
@@ -219,6 +220,7 @@ def plan(spec: Spec, state: AgentState, support: TabularMDP) -> AgentState:
         state.key,
         st=spec.static,
         plan_tol=state.hyper.plan_tol,
+        depth=spec.plan_depth,
     )
     ctr = state.counters
     ctr = ctr.at[Counters.position("backups")].add(n)

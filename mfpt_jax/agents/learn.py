@@ -20,7 +20,7 @@ import numpy as np
 from jax import lax
 
 from mfpt_jax import _checks, chain
-from mfpt_jax.agents import _random, core, sweeping
+from mfpt_jax.agents import _random, core, level_plan, sweeping
 from mfpt_jax.agents import policy as policy_lib
 from mfpt_jax.agents.config import AgentConfig, Hyper, Static, split_config
 from mfpt_jax.agents.core import AgentState, Spec
@@ -92,7 +92,10 @@ def spec_of(st: Static, mdp: TabularMDP) -> Spec:
     """The static structure of an agent learning on the slots of `mdp`."""
     S, A, K = mdp.next_state.shape
     lay = Layout(K=K, model=st.uses_model, prio=st.uses_ps)
-    return Spec(st, S, A, lay, learned=False, terminal_target=False)
+    depth = 1
+    if st.uses_mfpt and st.plan_order == "levels":
+        depth = level_plan.support_depth(mdp.next_state, mdp.terminal)
+    return Spec(st, S, A, lay, learned=False, terminal_target=False, plan_depth=depth)
 
 
 # ----------------------------------------------------------------------------------

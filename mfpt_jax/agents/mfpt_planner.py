@@ -3,7 +3,9 @@
 Every `plan_every` trials (or iterations), the agent sweeps its Q table on the
 learned model in an order of states: by default increasing mean first passage
 time into the target under the model's greedy policy (the paper), recomputed
-every `mfpt_every` plans. The component's state is the current sweep order.
+every `mfpt_every` plans; `plan_order="levels"` ranks by hop level instead, at a
+cost linear in S (`level_plan`). The component's state is the current sweep
+order.
 
 Interface: `init(S)`, `plan(...)` (one plan, when it is due), and the pieces
 `plan_order`, `gs_sweeps`, `mfpt_plan`, `mfpt_of_model`, `model_greedy`.
@@ -20,14 +22,14 @@ import jax.numpy as jnp
 from jax import lax
 
 from mfpt_jax import chain
-from mfpt_jax.agents import _random
+from mfpt_jax.agents import _random, level_plan
 from mfpt_jax.agents.model import LearnedModel, learned_mdp
 from mfpt_jax.agents.policy import random_argmax
 from mfpt_jax.agents.table import Layout, model_of
 from mfpt_jax.mdp import TabularMDP
 from mfpt_jax.solvers.mfpt import mfpt, mfpt_order
 
-PLAN_ORDERS = ("mfpt", "index", "random", "reverse")
+PLAN_ORDERS = ("mfpt", "index", "random", "reverse", "levels")
 
 
 def model_greedy(q, was_tried, u=None):
@@ -112,7 +114,7 @@ def gs_sweeps(q, model: LearnedModel, support: TabularMDP, order, sweeps: int):
     return q, (jnp.sum(upd) * sweeps).astype(jnp.int32), d
 
 
-def plan_order(q, model, support, target, words, *, order: str, method):
+def plan_order(q, model, support, target, words, *, order: str, method, depth=1):
     """The sweep order of one plan (int32 [S]).
 
     Args:
@@ -120,7 +122,9 @@ def plan_order(q, model, support, target, words, *, order: str, method):
         the "random" permutation).
       order: "mfpt" (increasing MFPT of the greedy policy, inf last: the paper),
         "reverse" (decreasing MFPT, inf first), "index" (state index), "random"
-        (a fresh uniformly random permutation).
+        (a fresh uniformly random permutation), "levels" (increasing hop level
+        of the same greedy policy: `level_plan.level_order`).
+      depth: static predecessor-table depth of the "levels" order.
     """
     S = q.shape[0]
     if order == "index":
@@ -128,6 +132,9 @@ def plan_order(q, model, support, target, words, *, order: str, method):
     if order == "random":
         return jnp.argsort(words[:, 1], stable=True).astype(jnp.int32)
     u = _random.unit(words[:, 0])
+    if order == "levels":
+        policy = model_greedy(q, model.counts.sum(-1) > 0, u)
+        return level_plan.level_order(model, support, target, policy, depth=depth)
     mu = mfpt_of_model(q, model, support, target, method=method, u=u)
     ranked = mfpt_order(mu)
     return ranked[::-1] if order == "reverse" else ranked
@@ -146,6 +153,7 @@ def mfpt_plan(
     sweeps,
     sweep_order="mfpt",
     plan_tol=None,
+    depth=1,
 ):
     """One MFPT-VI plan on the learned model.
 
@@ -153,10 +161,12 @@ def mfpt_plan(
     then `sweeps` Gauss-Seidel sweeps of Q in that order. The paper's literal
     Algorithm 1 (`plan_tol` a float): repeat {order of the current greedy policy;
     one sweep} until the sup-norm change of V is <= plan_tol, at most `sweeps`
-    times.
+    times. With `sweep_order="levels"` the sweeps are `level_plan.ordered_sweeps`
+    (the same sweeps, carrying only V); the other orders keep `gs_sweeps`.
 
     Args:
       words_of: function of an int32 round index -> uint32 [S, 2] random words.
+      depth: static predecessor-table depth of the "levels" order.
 
     Returns:
       (tab, order, backups).
@@ -166,12 +176,26 @@ def mfpt_plan(
 
     def order_at(q, i):
         return plan_order(
-            q, model, support, target, words_of(i), order=sweep_order, method=method
+            q,
+            model,
+            support,
+            target,
+            words_of(i),
+            order=sweep_order,
+            method=method,
+            depth=depth,
         )
+
+    def sweep_in(q, order, n):
+        if sweep_order != "levels":
+            return gs_sweeps(q, model, support, order, n)
+        prob, reward, upd = _sweep_arrays(q, model, support)
+        q, d = level_plan.ordered_sweeps(q, prob, reward, upd, support, order, n)
+        return q, (jnp.sum(upd) * n).astype(jnp.int32), d
 
     if plan_tol is None:
         order = lax.cond(fresh, lambda: order_at(q, 0), lambda: order)
-        q, n, _ = gs_sweeps(q, model, support, order, sweeps)
+        q, n, _ = sweep_in(q, order, sweeps)
         return tab.at[..., 0].set(q), order, n
 
     def cond(c):
@@ -181,7 +205,7 @@ def mfpt_plan(
     def body(c):
         q, _, i, _, n = c
         order = order_at(q, i)
-        q, m, d = gs_sweeps(q, model, support, order, 1)
+        q, m, d = sweep_in(q, order, 1)
         return q, order, i + 1, d, n + m
 
     init = (q, order, jnp.zeros((), jnp.int32), jnp.asarray(jnp.inf, q.dtype))
@@ -200,7 +224,17 @@ def init(num_states: int) -> MfptState:
 
 
 def plan(
-    tab, lay: Layout, state: MfptState, plans, support, target, key, *, st, plan_tol
+    tab,
+    lay: Layout,
+    state: MfptState,
+    plans,
+    support,
+    target,
+    key,
+    *,
+    st,
+    plan_tol,
+    depth=1,
 ):
     """One plan of the agent's table (number `plans` of its run).
 
@@ -219,6 +253,8 @@ def plan(
       key: uint32 [2] the run's threefry key (`_random.run_key`).
       st: the config's static part (`config.Static`).
       plan_tol: float [] (read when `st.plan_until`).
+      depth: static predecessor-table depth of the "levels" order
+        (`level_plan.support_depth` of the support).
 
     Returns:
       (tab, state, backups).
@@ -243,6 +279,7 @@ def plan(
         sweeps=st.sweeps_per_plan,
         sweep_order=st.plan_order,
         plan_tol=plan_tol if st.plan_until else None,
+        depth=depth,
     )
     return tab, MfptState(order), n
 
