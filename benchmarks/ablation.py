@@ -40,6 +40,7 @@ from mfpt_jax import experiments as ex  # noqa: E402
 from mfpt_jax.agents import fast_cpu_loops  # noqa: E402
 
 ORDERS = ("mfpt", "index", "random", "reverse")
+ALL_ORDERS = ORDERS + ("levels",)  # "levels": the hop-level order (--orders)
 VARIANTS = ("mfpt_q", "mfpt_dyna")
 BASELINES = {"mfpt_q": "q_learning", "mfpt_dyna": "dyna_q"}
 FULL = {2: [10, 20, 30, 50], 3: [5, 8, 10]}
@@ -56,7 +57,7 @@ def label(row) -> str:
     return f"{alg}/{agent.get('plan_order', 'mfpt')}/{rule}"
 
 
-def cells_for(dim, sides, seeds, max_side, baselines, timing_repeats):
+def cells_for(dim, sides, seeds, max_side, baselines, timing_repeats, orders=ORDERS):
     cells = []
     for n in sides:
         spec = ex.random_grid((n,) * dim, 0.2, 0)
@@ -71,7 +72,7 @@ def cells_for(dim, sides, seeds, max_side, baselines, timing_repeats):
             # The size rule equals the authors' 100 trials below 200 states.
             rules = ("100", "S/2") if ex.sized_plan_every(S) != 100 else ("100",)
             for rule in rules:
-                for order in ORDERS:
+                for order in orders:
                     agent = {"plan_order": order}
                     if rule == "S/2":
                         agent["plan_every"] = ex.sized_plan_every(S)
@@ -130,7 +131,7 @@ def figure(summary, path):
         for j, alg in enumerate(VARIANTS):
             ax = axes[i, j]
             rows = [s for s in summary if s["dim"] == dim]
-            names = [f"{alg}/{o}/{r}" for r in ("100", "S/2") for o in ORDERS]
+            names = [f"{alg}/{o}/{r}" for r in ("100", "S/2") for o in ALL_ORDERS]
             for name in names + [BASELINES[alg]]:
                 pts = sorted(
                     (s["num_states"], s["iterations_to_optimal"])
@@ -175,6 +176,11 @@ def main(argv=None):
         "--max-side-3d", default="mfpt_dyna=8,dyna_q=8", help="the same in 3D"
     )
     p.add_argument("--no-baselines", action="store_true")
+    p.add_argument(
+        "--orders",
+        default=",".join(ORDERS),
+        help=f"plan orders, a subset of {','.join(ALL_ORDERS)}",
+    )
     p.add_argument("--timing-repeats", type=int, default=1)
     p.add_argument(
         "--report",
@@ -184,6 +190,10 @@ def main(argv=None):
     args = p.parse_args(argv)
     fast = fast_cpu_loops()
     seeds = range(args.seeds or (3 if args.quick else 8))
+    orders = tuple(o for o in args.orders.split(",") if o)
+    for o in orders:
+        if o not in ALL_ORDERS:
+            p.error(f"--orders: {o!r} is not one of {','.join(ALL_ORDERS)}")
     plan = QUICK if args.quick else FULL
     sides = {
         2: plan[2] if args.sides_2d is None else args.sides_2d,
@@ -209,6 +219,7 @@ def main(argv=None):
             max_side[dim],
             not args.no_baselines,
             args.timing_repeats,
+            orders,
         )
         if args.report:
             wanted = {c.key for c in cells}
