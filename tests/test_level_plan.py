@@ -320,3 +320,24 @@ def test_train_with_the_levels_order_learns_a_small_grid():
         target=env.goal,
     )
     assert bool(r.converged) and int(r.plans) >= 1
+
+
+def test_an_agent_with_learned_slots_plans_in_levels_order():
+    """No support: the slots fill as successors are observed and the search's
+    table has `LEARNED_DEPTH` layers; its order is a permutation, target first,
+    then the states along the greedy main successors found from it."""
+    from test_agent_api import drive
+    from test_agent_api import world as api_world
+
+    import mfpt_jax as mj
+
+    env, mdp = api_world(0.2)
+    S, A = mdp.num_states, mdp.num_actions
+    cfg = AgentConfig(algorithm="mfpt_q", plan_every=3, plan_order="levels")
+    agent = mj.Agent(cfg, num_states=S, num_actions=A, target=env.goal, gamma=0.95)
+    assert agent.spec.plan_depth == level_plan.LEARNED_DEPTH
+    state, _ = drive(agent, mdp, env.start, env.goal, 300)
+    assert int(state.stats.plans) >= 1
+    order = np.asarray(state.mfpt.order)
+    assert sorted(order.tolist()) == list(range(S)) and order[0] == env.goal
+    assert np.isfinite(np.asarray(agent.q(state))).all()
