@@ -20,9 +20,12 @@ default protocol otherwise. Also reported: compute per real transition of each.
         --q-to-optimal --q-max 2000000000            # 10^5 states (hours)
     python benchmarks/large_2d.py --dim 3 --sides 40 --seeds 1 \
         --plan-orders levels --q-to-optimal          # 3D, ~40k voxels
+    python benchmarks/large_2d.py --sides 200 --plan-orders levels,mfpt \
+        --per-transition 3000000      # only compute per transition, ~3 min
 
 Writes results/benchmarks/large_2d.jsonl (one row per world, seed and order,
-appended as each finishes; a rerun skips finished rows) and prints a table.
+appended as each finishes; a rerun skips finished rows; `--per-transition`:
+large_2d_per_transition.jsonl) and prints a table.
 """
 
 from __future__ import annotations
@@ -51,6 +54,14 @@ def main(argv=None):
     p.add_argument("--q-to-optimal", action="store_true")
     p.add_argument("--q-max", type=int, default=1_500_000_000)
     p.add_argument("--q-eval-every", type=int, default=20_000_000)
+    p.add_argument(
+        "--per-transition",
+        type=int,
+        default=0,
+        metavar="N",
+        help="only time N iterations of Q-learning, MFPT-Q (each order) and "
+        "Q-learning again, plans included (no run to optimal)",
+    )
     p.add_argument("--out", default=str(OUT))
     p.add_argument("--default-xla", action="store_true")
     a = p.parse_args(argv)
@@ -71,6 +82,8 @@ def main(argv=None):
             r = json.loads(line)
             done.add(_row_key(r))
     orders = [x for x in a.plan_orders.split(",") if x]
+    if a.per_transition:
+        return _per_transition(a, orders, out, fast)
     q_mode = "optimal" if a.q_to_optimal else f"budget x{a.budget_factor:g}"
     for side in (int(x) for x in a.sides.split(",")):
         shape = (side,) * a.dim
@@ -135,6 +148,65 @@ def main(argv=None):
                 with open(out, "a") as f:
                     f.write(json.dumps(row) + "\n")
                 _report(row, a)
+
+
+def _per_transition(a, orders, out, fast):
+    """Seconds for exactly N iterations (compile excluded), Q-learning timed
+    before and after the MFPT-Q runs; one row per world."""
+    import jax
+
+    from mfpt_jax import agents
+    from mfpt_jax import experiments as ex
+    from mfpt_jax.experiments.sweep import time_train
+
+    n = a.per_transition
+    for side in (int(x) for x in a.sides.split(",")):
+        shape = (side,) * a.dim
+        env, mdp = ex.make_mdp(ex.random_grid(shape, 0.2, 0))
+        S = mdp.num_states
+        kw = dict(start=env.start, target=env.goal, iterations=n)
+        key = jax.random.PRNGKey(0)
+        load0 = os.getloadavg()
+        qcfg = agents.AgentConfig(algorithm="q_learning")
+        row = {"mode": "per_transition", "shape": list(shape), "num_states": S}
+        row["iterations"] = n
+        row["q_s"] = [time_train(key, mdp, qcfg, **kw)]
+        for order in orders:
+            mcfg = agents.AgentConfig(
+                algorithm="mfpt_q", plan_every=ex.sized_plan_every(S), plan_order=order
+            )
+            row[f"mfpt_q_{order}_s"] = time_train(key, mdp, mcfg, **kw)
+            run = agents.train(
+                key,
+                mdp,
+                mcfg,
+                max_iterations=n,
+                eval_every=None,
+                start=env.start,
+                target=env.goal,
+            )
+            row[f"mfpt_q_{order}_plans"] = int(run.plans)
+        row["q_s"].append(time_train(key, mdp, qcfg, **kw))
+        q_s = min(row["q_s"])
+        text = f"{len(shape)}D side {side} ({S} states), {n:,} iterations: "
+        text += f"Q-learning {row['q_s'][0]:.2f} / {row['q_s'][1]:.2f} s"
+        for order in orders:
+            ratio = row[f"mfpt_q_{order}_s"] / q_s
+            row[f"mfpt_q_{order}_over_q"] = ratio
+            text += (
+                f"; MFPT-Q ({order}, {row[f'mfpt_q_{order}_plans']} plans) "
+                f"{row[f'mfpt_q_{order}_s']:.2f} s = {ratio:.2f}x"
+            )
+        row.update(
+            jax=jax.__version__,
+            cores=os.cpu_count(),
+            load_average_start=list(load0),
+            load_average_end=list(os.getloadavg()),
+            fast_cpu_loops=fast,
+        )
+        with open(out.with_name("large_2d_per_transition.jsonl"), "a") as f:
+            f.write(json.dumps(row) + "\n")
+        print(text, flush=True)
 
 
 def _row_key(r):
