@@ -8,12 +8,14 @@ size rule (S / 2 trials of <= 50 steps): counts and Q of 25 S iterations of
 model-counting Q-learning (Dyna-Q with no replays), default config otherwise.
 Timed, compile excluded, median of `--repeats` calls of one jitted function:
 
-  * exact plan: `mfpt_planner.plan` with plan_order="mfpt" (MFPT order of the
-    greedy policy, then `sweeps_per_plan` = 2 sweeps by `gs_sweeps`): main's plan;
+  * previous plan (the baseline): the MFPT order of the greedy policy, then
+    `sweeps_per_plan` = 2 sweeps by `mfpt_planner.gs_sweeps` (a scan carrying
+    all of Q), as every plan was swept before `level_plan.ordered_sweeps`;
+  * mfpt plan: `mfpt_planner.plan` with plan_order="mfpt" (the MFPT order, then
+    the same 2 sweeps by `ordered_sweeps`, carrying only V);
   * levels plan: `mfpt_planner.plan` with plan_order="levels" (hop-level order,
-    then the same 2 sweeps by `level_plan.ordered_sweeps`);
-  * the pieces: each order alone, and the MFPT order swept by `ordered_sweeps`
-    (which separates what the order costs from what the sweep kernel costs).
+    then the same 2 sweeps by `ordered_sweeps`);
+  * the pieces: each order alone (what the order costs apart from the sweeps).
 
 A log-log least-squares fit of seconds against S gives each column's exponent.
 
@@ -39,7 +41,7 @@ from pathlib import Path  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "results" / "benchmarks" / "plan_cost.json"
-COLUMNS = ("exact_plan", "levels_plan", "mfpt_order", "levels_order", "mfpt_order_v")
+COLUMNS = ("previous_plan", "mfpt_plan", "levels_plan", "mfpt_order", "levels_order")
 
 
 def timed(f, args, repeats):
@@ -127,20 +129,19 @@ def measure(shape, repeats, exact_max):
         return f
 
     @jax.jit
-    def mfpt_order_v(q, model, mdp):
+    def previous_plan(q, model, mdp):
         o = order_fn("mfpt")(q, model, mdp)
-        p, rw, upd = mfpt_planner._sweep_arrays(q, model, mdp)
-        return level_plan.ordered_sweeps(q, p, rw, upd, mdp, o, 2)
+        return mfpt_planner.gs_sweeps(q, model, mdp, o, 2)
 
     model = r.model
+    row["mfpt_plan"], _ = timed(plan_fn("mfpt"), (tab, mdp), repeats)
     row["levels_plan"], _ = timed(plan_fn("levels"), (tab, mdp), repeats)
     row["levels_order"], _ = timed(order_fn("levels"), (r.q, model, mdp), repeats)
     row["mfpt_order"], _ = timed(order_fn("mfpt"), (r.q, model, mdp), repeats)
-    row["mfpt_order_v"], _ = timed(mfpt_order_v, (r.q, model, mdp), repeats)
-    row["exact_plan"] = None
-    if S <= exact_max:  # main's sweeps grow faster than S: one call past 10^4
-        row["exact_plan"], _ = timed(
-            plan_fn("mfpt"), (tab, mdp), repeats if S < 10_000 else 1
+    row["previous_plan"] = None
+    if S <= exact_max:  # its sweeps grow faster than S: one call past 10^4
+        row["previous_plan"], _ = timed(
+            previous_plan, (r.q, model, mdp), repeats if S < 10_000 else 1
         )
     return row
 
@@ -162,7 +163,7 @@ def main(argv=None):
     p.add_argument("--sides-3d", default="11,17,23,34,46")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument(
-        "--exact-max", type=int, default=40_000, help="largest S for main's plan"
+        "--exact-max", type=int, default=40_000, help="largest S for the previous plan"
     )
     p.add_argument("--out", default=str(OUT))
     a = p.parse_args(argv)
@@ -211,11 +212,11 @@ def main(argv=None):
         repeats=a.repeats,
         wall_s=time.perf_counter() - t0,
         columns={
-            "exact_plan": "plan_order='mfpt': MFPT order + 2 gs_sweeps (main's plan)",
+            "previous_plan": "MFPT order + 2 gs_sweeps (the plan before)",
+            "mfpt_plan": "plan_order='mfpt': MFPT order + 2 ordered_sweeps",
             "levels_plan": "plan_order='levels': level order + 2 ordered_sweeps",
             "mfpt_order": "the MFPT order alone",
             "levels_order": "the level order alone",
-            "mfpt_order_v": "MFPT order + 2 ordered_sweeps",
         },
     )
     out = Path(a.out)

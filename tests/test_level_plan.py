@@ -1,7 +1,7 @@
 """The "levels" plan order of MFPT-Q (`agents.level_plan`) against a plain NumPy
 breadth-first search, the plan with it against a NumPy loop of its docstring,
-its config validation, and the other orders' plans against main's code path
-(`plan_order` then `gs_sweeps`), bitwise.
+its config validation, and every order's plan (swept by `ordered_sweeps`)
+against the plain composition `plan_order` then `gs_sweeps`, bitwise.
 """
 
 from __future__ import annotations
@@ -257,8 +257,8 @@ def test_ordered_sweeps_equal_gs_sweeps_bitwise_on_a_permutation():
     [("mfpt", None), ("index", None), ("random", None), ("reverse", None)]
     + [("mfpt", 1e-9), ("random", 1e-9)],
 )
-def test_the_other_orders_plan_exactly_as_main_composed_them(order, plan_tol):
-    """main's plan: `plan_order` (with the auto method) then `gs_sweeps`; for
+def test_every_order_plans_exactly_as_plan_order_then_gs_sweeps(order, plan_tol):
+    """The plain plan: `plan_order` (with the auto method) then `gs_sweeps`; for
     Algorithm 1, one such round per sweep until the change is <= plan_tol."""
     (ns, terminal, target, counts, rsum, q), (kp, support, lay, st), out, state, n = (
         _plan(order, 2, sweeps=3, plan_tol=plan_tol, plans=1)
@@ -267,7 +267,7 @@ def test_the_other_orders_plan_exactly_as_main_composed_them(order, plan_tol):
     S = len(q)
 
     @jax.jit
-    def main_plan(q):
+    def plain_plan(q):
         n = jnp.zeros((), jnp.int32)
         o = jnp.arange(S, dtype=jnp.int32)
         ds = []
@@ -282,7 +282,7 @@ def test_the_other_orders_plan_exactly_as_main_composed_them(order, plan_tol):
             n, ds = n + m, ds + [d]
         return q, o, n, jnp.stack(ds)
 
-    ref_q, ref_o, ref_n, ds = main_plan(jnp.asarray(q))
+    ref_q, ref_o, ref_n, ds = plain_plan(jnp.asarray(q))
     if plan_tol is not None:
         assert np.all(np.asarray(ds) > plan_tol)  # all three rounds ran in both
     np.testing.assert_array_equal(np.asarray(out[..., 0]), np.asarray(ref_q))

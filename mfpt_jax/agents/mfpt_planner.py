@@ -161,8 +161,12 @@ def mfpt_plan(
     then `sweeps` Gauss-Seidel sweeps of Q in that order. The paper's literal
     Algorithm 1 (`plan_tol` a float): repeat {order of the current greedy policy;
     one sweep} until the sup-norm change of V is <= plan_tol, at most `sweeps`
-    times. With `sweep_order="levels"` the sweeps are `level_plan.ordered_sweeps`
-    (the same sweeps, carrying only V); the other orders keep `gs_sweeps`.
+    times. The sweeps are `level_plan.ordered_sweeps`: `gs_sweeps` carrying only
+    V through the scan (bitwise the same under XLA's defaults; an MFPT-order plan
+    ~11x cheaper at 10^3 states, ~55x at 10^4 and ~150x at 3 * 10^4 voxels,
+    `benchmarks/plan_cost.py`; under
+    `fast_cpu_loops` the two compile to different kernels and may differ in the
+    last bit).
 
     Args:
       words_of: function of an int32 round index -> uint32 [S, 2] random words.
@@ -186,9 +190,7 @@ def mfpt_plan(
             depth=depth,
         )
 
-    def sweep_in(q, order, n):
-        if sweep_order != "levels":
-            return gs_sweeps(q, model, support, order, n)
+    def sweep_in(q, order, n):  # every order is a permutation: V-only sweeps
         prob, reward, upd = _sweep_arrays(q, model, support)
         q, d = level_plan.ordered_sweeps(q, prob, reward, upd, support, order, n)
         return q, (jnp.sum(upd) * n).astype(jnp.int32), d
