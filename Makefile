@@ -13,8 +13,10 @@ $(STAMP): $(PY) pyproject.toml
 	$(PY) -m pip install -q -e ".[test]"
 	touch $(STAMP)
 
+# two workers (one per core: the suite is compile-bound), each test file in one
+# worker so the files' shared compiled runs are computed once
 test: $(STAMP)
-	$(PY) -m pytest tests
+	$(PY) -m pytest -n 2 --dist loadfile tests
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check mfpt_jax tests benchmarks

@@ -83,10 +83,16 @@ def lax_cond(pred, fn, x):
     return jax.lax.cond(pred, fn, lambda y: y, x)
 
 
-@pytest.mark.parametrize("alg", ALGORITHMS)
-@pytest.mark.parametrize(
-    "slip, sampling", [(0.0, "episodic"), (0.1, "episodic"), (0.1, "uniform")]
-)
+# every learner on the slippery grid in episodes; deterministic and uniform
+# sampling for the learners whose code differs there (each case compiles twice)
+CASES = [(0.1, "episodic", alg) for alg in ALGORITHMS] + [
+    (0.0, "episodic", "prioritized_sweeping"),
+    (0.0, "episodic", "mfpt_dyna"),
+    (0.1, "uniform", "mfpt_q"),
+]
+
+
+@pytest.mark.parametrize("slip, sampling, alg", CASES)
 def test_the_agent_driven_by_the_training_loops_words_reproduces_train_bitwise(
     alg, slip, sampling
 ):
