@@ -37,7 +37,7 @@ def standin(monkeypatch):
     _, train_batch, time_train = make_fns()
     seen = {"cfgs": [], "timed": [], "gammas": []}
 
-    def tb(keys, mdp, cfg, **kw):
+    def tb(keys, mdp, cfg, progress=False, **kw):  # the stand-in draws no bar
         seen["cfgs"].append(cfg)
         seen["gammas"].append(float(mdp.gamma))
         return train_batch(keys, mdp, cfg, **kw)
