@@ -3,7 +3,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: test lint demo bench clean docs
+.PHONY: test test-all lint demo bench clean docs
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -14,8 +14,12 @@ $(STAMP): $(PY) pyproject.toml
 	touch $(STAMP)
 
 # two workers (one per core: the suite is compile-bound), each test file in one
-# worker so the files' shared compiled runs are computed once
+# worker so the files' shared compiled runs are computed once; the tests marked
+# slow (a few dozen long compiles and second processes) run with `make test-all`
 test: $(STAMP)
+	$(PY) -m pytest -n 2 --dist loadfile -m "not slow" tests
+
+test-all: $(STAMP)
 	$(PY) -m pytest -n 2 --dist loadfile tests
 
 lint: $(STAMP)

@@ -85,10 +85,20 @@ def lax_cond(pred, fn, x):
 
 # every learner on the slippery grid in episodes; deterministic and uniform
 # sampling for the learners whose code differs there (each case compiles twice)
-CASES = [(0.1, "episodic", alg) for alg in ALGORITHMS] + [
-    (0.0, "episodic", "prioritized_sweeping"),
-    (0.0, "episodic", "mfpt_dyna"),
-    (0.1, "uniform", "mfpt_q"),
+# (three run in `make test`, the rest are marked slow: two compiles each)
+FAST_CASES = {"mfpt_q", "prioritized_sweeping", "dyna_q"}
+CASES = [
+    pytest.param(
+        0.1,
+        "episodic",
+        alg,
+        marks=() if alg in FAST_CASES else pytest.mark.slow,
+    )
+    for alg in ALGORITHMS
+] + [
+    pytest.param(0.0, "episodic", "prioritized_sweeping", marks=pytest.mark.slow),
+    pytest.param(0.0, "episodic", "mfpt_dyna", marks=pytest.mark.slow),
+    pytest.param(0.1, "uniform", "mfpt_q", marks=pytest.mark.slow),
 ]
 
 

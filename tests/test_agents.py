@@ -108,8 +108,16 @@ def assert_optimal(q, name, tol):
 # -- convergence to the optimal policy ----------------------------------------------
 
 
-@pytest.mark.parametrize("alg", ALGORITHMS)
-@pytest.mark.parametrize("name", ["2d", "3d_slip"])
+# the 3D slippery world for Dyna-Q in `make test` (another test reuses its run),
+# for the other learners in the slow set
+@pytest.mark.parametrize(
+    "name, alg",
+    [("2d", alg) for alg in ALGORITHMS]
+    + [
+        pytest.param("3d_slip", alg, marks=() if alg == "dyna_q" else pytest.mark.slow)
+        for alg in ALGORITHMS
+    ],
+)
 def test_each_algorithm_reaches_the_optimal_policy(alg, name):
     res = batch_run(alg, name)
     assert res.converged.tolist() == [True, True]

@@ -277,6 +277,7 @@ def _bfs_distance(env):
 TINY_WORLD = ex.box_world(6)
 
 
+@pytest.mark.slow  # two learners, timed and batched: the longest sweep test
 def test_sweep_rows_match_single_seed_training_runs(tmp_path):
     env, mdp = ex.make_mdp(TINY_WORLD)
     budget = lambda e, a: ex.default_budget(env.num_states, a)  # noqa: E731

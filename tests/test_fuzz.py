@@ -528,6 +528,7 @@ def test_solvers_give_bitwise_the_same_results_in_another_process():
     assert there == here
 
 
+@pytest.mark.slow  # every solver compiled under vmap
 def test_solvers_under_vmap_equal_a_loop_over_models():
     world = mj.GridWorld.random((5, 6), 0.2, seed=3, slip=0.1)
     base = world.to_mdp(0.9)
@@ -576,6 +577,7 @@ print(json.dumps(out))
 """
 
 
+@pytest.mark.slow  # every learner, in a second process too
 def test_learners_take_a_terminal_set_and_reproduce_across_processes_and_vmap():
     import mfpt_jax.agents  # noqa: F401  (a broken learner package fails here)
 

@@ -55,7 +55,15 @@ def test_notebook_uses_the_library_not_the_command_line_module(path):
             assert "mfpt_jax.cli" not in cell.source, path.name
 
 
-@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
+@pytest.mark.parametrize(
+    "path",
+    [
+        pytest.param(
+            p, marks=() if p.stem == "quickstart" else pytest.mark.slow, id=p.stem
+        )
+        for p in NOTEBOOKS
+    ],
+)
 def test_notebook_executes_at_tiny_sizes_and_shows_its_figures(
     path, monkeypatch, tmp_path
 ):

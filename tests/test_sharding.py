@@ -19,6 +19,9 @@ import pytest
 import mfpt_jax as mj
 from mfpt_jax import agents
 
+# every test here shares a second Python process with two CPU devices
+pytestmark = pytest.mark.slow
+
 _CHILD = textwrap.dedent(
     """
     import json, os, tempfile
