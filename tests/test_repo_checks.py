@@ -44,10 +44,7 @@ def _run(argv: list[str], tmp_path: Path) -> subprocess.CompletedProcess:
     )
 
 
-@pytest.mark.parametrize(
-    "name",
-    [pytest.param(n, marks=pytest.mark.slow) if n == "mypy" else n for n in CHECKS],
-)
+@pytest.mark.parametrize("name", list(CHECKS))  # mypy from a cold cache: ~25 s
 def test_the_repository_check_passes(name, tmp_path):
     out = _run(CHECKS[name], tmp_path)
     assert out.returncode == 0, (
