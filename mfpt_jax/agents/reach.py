@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import warnings
 
+import jax
 import numpy as np
 
 from mfpt_jax import _checks, chain
@@ -20,12 +21,17 @@ class UnreachableTargetWarning(UserWarning):
     about learning."""
 
 
+# compiled once per shape: run eagerly, the search's loops cost ~0.6 s per call
+# at 725 states (measured: more than 2 M Q-learning updates)
+_reaches = jax.jit(chain.reaches)
+
+
 def warn_unreachable(mdp, target, start, start_given) -> None:
     if not _checks.is_concrete(mdp.next_state, mdp.prob, mdp.terminal, target):
         return
     S, A, K = mdp.next_state.shape
     reach = np.asarray(
-        chain.reaches(
+        _reaches(
             mdp.next_state.reshape(S, A * K), mdp.prob.reshape(S, A * K), target
         )
     )
