@@ -31,9 +31,7 @@ def warn_unreachable(mdp, target, start, start_given) -> None:
         return
     S, A, K = mdp.next_state.shape
     reach = np.asarray(
-        _reaches(
-            mdp.next_state.reshape(S, A * K), mdp.prob.reshape(S, A * K), target
-        )
+        _reaches(mdp.next_state.reshape(S, A * K), mdp.prob.reshape(S, A * K), target)
     )
     target = np.asarray(target)
     if start_given and not reach[start]:
