@@ -12,6 +12,9 @@ after the other, on a quiet machine, and compare the JSON files:
         --out /tmp/speed_old.json)
 
 XLA:CPU's small-while-loop option is on (`fast_cpu_loops`) unless --default-xla.
+With --marginal, each algorithm is also timed at 10x its iterations and the rate
+of the extra iterations, (10 n - n) / (t(10 n) - t(n)), is reported beside the
+whole-call rate: the loop's own speed, free of the per-call costs.
 """
 
 from __future__ import annotations
@@ -42,6 +45,7 @@ def main(argv=None):
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--side", type=int, default=30)
     p.add_argument("--default-xla", action="store_true")
+    p.add_argument("--marginal", action="store_true", help="also time 10x the run")
     p.add_argument("--out", required=True)
     a = p.parse_args(argv)
     if not a.default_xla:
@@ -74,14 +78,25 @@ def main(argv=None):
             )
             return jax.block_until_ready(r.q)
 
-        run(0)
-        ts = []
-        for i in range(a.repeats):
-            t0 = time.perf_counter()
-            run(i + 1)
-            ts.append(time.perf_counter() - t0)
-        rows[alg] = {"iterations": n, "seconds": ts, "per_s": n / float(np.median(ts))}
-        print(f"{alg:>22}: {rows[alg]['per_s']:>12,.0f} iterations/s", flush=True)
+        def timed(n):
+            run(0, n=n)
+            ts = []
+            for i in range(a.repeats):
+                t0 = time.perf_counter()
+                run(i + 1, n=n)
+                ts.append(time.perf_counter() - t0)
+            return ts
+
+        ts = timed(n)
+        row = {"iterations": n, "seconds": ts, "per_s": n / float(np.median(ts))}
+        line = f"{alg:>22}: {row['per_s']:>12,.0f} iterations/s"
+        if a.marginal:
+            row["seconds_10x"] = ts10 = timed(10 * n)
+            extra = float(np.median(ts10)) - float(np.median(ts))
+            row["marginal_per_s"] = 9 * n / extra
+            line += f"   marginal {row['marginal_per_s']:>12,.0f} iterations/s"
+        rows[alg] = row
+        print(line, flush=True)
     try:
         commit = subprocess.run(
             ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True

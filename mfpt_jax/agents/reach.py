@@ -21,7 +21,7 @@ class UnreachableTargetWarning(UserWarning):
     about learning."""
 
 
-# compiled once per shape: run eagerly, the search's loops cost ~0.6 s per call
+# compiled once per shape: run eagerly, the search's loops cost ~0.7 s per call
 # at 725 states (measured: more than 2 M Q-learning updates)
 _reaches = jax.jit(chain.reaches)
 
