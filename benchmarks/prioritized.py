@@ -316,6 +316,23 @@ def main(argv=None):
     }
     rows = []
     t0 = time.perf_counter()
+    out = Path(a.out or ROOT / "results" / "benchmarks" / "prioritized.json")
+    out.parent.mkdir(parents=True, exist_ok=True)
+
+    def save():  # after every row: an interrupted run keeps what it measured
+        meta = {
+            "seeds": a.seeds,
+            "n": a.n,
+            "theta": a.theta,
+            "epsilon": 0.1,
+            "eval_every": a.eval_every,
+            "jax": jax.__version__,
+            "cores": os.cpu_count(),
+            "wall_s": time.perf_counter() - t0,
+            "load_average_end": os.getloadavg(),
+        }
+        out.write_text(json.dumps({"rows": rows, **meta}, indent=1))
+
     print(
         f"{'scale':>5} {'states':>6} {'contender':>10} {'ok':>5} "
         f"{'steps':>9} {'updates':>10} {'1st ep':>7} {'after':>7} {'seconds':>8}"
@@ -342,6 +359,7 @@ def main(argv=None):
                 "seconds": secs,
             }
             rows.append(row)
+            save()
             print(
                 f"{k:>5} {row['states']:>6} {name:>10} "
                 f"{row['converged']:>2}/{a.seeds:<2} {row['median_steps']:>9,.0f} "
@@ -359,20 +377,7 @@ def main(argv=None):
                     {"scale": k, "contender": f"speed_{alg}", "iterations_per_s": rate}
                 )
                 print(f"{k:>5} {'':>6} {alg:>20} {rate:>12,.0f} iterations/s")
-    out = Path(a.out or ROOT / "results" / "benchmarks" / "prioritized.json")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    meta = {
-        "seeds": a.seeds,
-        "n": a.n,
-        "theta": a.theta,
-        "epsilon": 0.1,
-        "eval_every": a.eval_every,
-        "jax": jax.__version__,
-        "cores": os.cpu_count(),
-        "wall_s": time.perf_counter() - t0,
-        "load_average_end": os.getloadavg(),
-    }
-    out.write_text(json.dumps({"rows": rows, **meta}, indent=1))
+    save()
     print(f"wrote {out}")
 
 

@@ -148,7 +148,7 @@ def test_train_on_two_cpu_devices_gives_the_one_device_result(tmp_path):
         path = tmp_path / f"t{n}.json"
         out = subprocess.run(
             [sys.executable, "-m", "mfpt_jax.cli", "train", "--size", "6x6"]
-            + ["--algorithm", "mfpt_q", "--seeds", "3", "--cpu-devices", n]
+            + ["--algorithm", "q_learning", "--seeds", "3", "--cpu-devices", n]
             + ["--json", str(path)],
             capture_output=True,
             text=True,
