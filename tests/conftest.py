@@ -9,13 +9,26 @@ modules import the helpers with `from conftest import ...`.
 from __future__ import annotations
 
 import gc
+import os
+from pathlib import Path
 
-import jax
-import jax.numpy as jnp
-import numpy as np
-import pytest
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
+# JAX's persistent compilation cache, for this process and the ones the tests
+# start (CLI runs, notebooks): a program compiled once in the run is loaded from
+# disk by the other pytest-xdist worker and by later test modules (each module
+# drops its in-memory cache, below), instead of compiled again. A learner's train
+# program costs 20-70 s to compile on a busy 2-core machine and about a third of
+# that to load. Set JAX_COMPILATION_CACHE_DIR to use another directory.
+os.environ.setdefault(
+    "JAX_COMPILATION_CACHE_DIR", str(Path(__file__).resolve().parents[1] / ".cache/jax")
+)
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+import scipy.sparse as sp  # noqa: E402
+import scipy.sparse.linalg as spla  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 

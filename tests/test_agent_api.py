@@ -85,8 +85,8 @@ def lax_cond(pred, fn, x):
 
 # every learner on the slippery grid in episodes; deterministic and uniform
 # sampling for the learners whose code differs there (each case compiles twice)
-# (three run in `make test`, the rest are marked slow: two compiles each)
-FAST_CASES = {"mfpt_q", "prioritized_sweeping", "dyna_q"}
+# (two run in `make test`, the rest are marked slow: two compiles each)
+FAST_CASES = {"mfpt_q", "prioritized_sweeping"}
 CASES = [
     pytest.param(
         0.1,
@@ -268,6 +268,7 @@ def test_more_successors_than_slots_set_overflow_and_reading_the_model_fails():
     assert dense.model(state).next_state.shape == (S, A, S)
 
 
+@pytest.mark.slow  # two compiles of a vmapped MFPT-DYNA (~50 s)
 def test_greedy_act_and_model_and_vmap_over_independent_agents():
     env, mdp = world(0.1)
     S, A = mdp.num_states, mdp.num_actions
