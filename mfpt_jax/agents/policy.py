@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+from jax import lax
 
 
 def nth_true(mask, j):
@@ -30,8 +31,59 @@ def nth_true(mask, j):
     return jnp.argmax(mask & (rank == jnp.asarray(j)[..., None]), -1).astype(jnp.int32)
 
 
+MASK_BITS = 32  # rows up to this long use the bit-mask path of `random_argmax`
+
+
+def tie_mask(q, allowed=None):
+    """uint32 [...]: bit i set iff entry i of `q [..., n]` (n <= 32) is a maximum
+    over the allowed entries; 0 when none is allowed or an allowed entry is NaN.
+
+    One pass: a reduction over (value, bit) pairs that keeps the larger value and
+    ORs the bits of equal ones (a max and then a comparison with it would be two
+    dependent reductions, which XLA:CPU evaluates as a nested loop in one fusion).
+    """
+    n = q.shape[-1]
+    bits = jnp.broadcast_to(jnp.uint32(1) << jnp.arange(n, dtype=jnp.uint32), q.shape)
+    if allowed is not None:
+        q = jnp.where(allowed, q, -jnp.inf)
+        bits = jnp.where(allowed, bits, jnp.uint32(0))
+
+    def larger(x, y):  # (value, bits) of the maxima of two sets; NaN absorbs
+        (qx, bx), (qy, by) = x, y
+        keep_x, keep_y = qx >= qy, qy >= qx
+        q = jnp.where(keep_x | (qx != qx), qx, qy)
+        return q, jnp.where(keep_x, bx, 0) | jnp.where(keep_y, by, 0)
+
+    init = (jnp.array(-jnp.inf, q.dtype), jnp.uint32(0))
+    return lax.reduce((q, bits), init, larger, (q.ndim - 1,))[1]
+
+
+def nth_bit(mask, j, n: int):
+    """int32 [...]: position of the j-th (0-based) set bit of `mask` (uint32)
+    among its n low bits, j < popcount(mask); 0 when there is none.
+
+    A reduction over the n positions (bit i is the one if it is set and j set
+    bits lie below it), so its result is computed once, not again in every
+    fusion that uses it.
+    """
+    pos = jnp.arange(n, dtype=jnp.uint32)
+    m, jj = mask[..., None], jnp.asarray(j)[..., None]
+    below = lax.population_count(m & ((jnp.uint32(1) << pos) - 1)).astype(jnp.int32)
+    hit = (((m >> pos) & 1) != 0) & (below == jj)
+    return jnp.argmax(hit, -1).astype(jnp.int32)
+
+
 def random_argmax(q, u, allowed=None):
     """A uniformly random index among the maxima of `q [..., n]`.
+
+    Equals::
+
+        m = max(q[allowed]); ties = [i for i in allowed if q[i] == m]
+        return ties[min(floor(u * len(ties)), len(ties) - 1)]   # 0 if no ties
+
+    (index 0 where nothing is allowed or an allowed entry is NaN). Rows of at
+    most `MASK_BITS` entries go through a bit mask of the ties (`tie_mask`,
+    `nth_bit`): one reduction and scalar ops, the hot loop's form.
 
     Args:
       q: float [..., n] values.
@@ -42,6 +94,13 @@ def random_argmax(q, u, allowed=None):
     Returns:
       int32 [...] chosen indices.
     """
+    n = q.shape[-1]
+    if n <= MASK_BITS:
+        mask = tie_mask(q, allowed)
+        n_ties = lax.population_count(mask).astype(jnp.int32)
+        j = jnp.floor(u * n_ties).astype(jnp.int32)
+        j = jnp.clip(j, 0, jnp.maximum(n_ties - 1, 0))
+        return nth_bit(mask, j, n)
     if allowed is not None:
         q = jnp.where(allowed, q, -jnp.inf)
     ties = q == q.max(-1, keepdims=True)
@@ -83,4 +142,12 @@ def greedy_policy(q) -> jax.Array:
     return jnp.argmax(q, -1).astype(jnp.int32)
 
 
-__all__ = ["epsilon_greedy", "greedy_policy", "nth_true", "random_argmax"]
+__all__ = [
+    "MASK_BITS",
+    "epsilon_greedy",
+    "greedy_policy",
+    "nth_bit",
+    "nth_true",
+    "random_argmax",
+    "tie_mask",
+]
