@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import lax
 
 
@@ -58,19 +59,46 @@ def tie_mask(q, allowed=None):
     return lax.reduce((q, bits), init, larger, (q.ndim - 1,))[1]
 
 
+def _select8() -> np.ndarray:
+    """int8 [256 * 8]: entry 8 b + j is the position of the j-th (0-based) set
+    bit of the byte b (0 where b has at most j set bits)."""
+    out = np.zeros((256, 8), np.int8)
+    for b in range(256):
+        ones = [i for i in range(8) if b >> i & 1]
+        out[b, : len(ones)] = ones
+    return out.ravel()
+
+
+SELECT8 = _select8()
+
+
 def nth_bit(mask, j, n: int):
     """int32 [...]: position of the j-th (0-based) set bit of `mask` (uint32)
-    among its n low bits, j < popcount(mask); 0 when there is none.
+    among its n low bits, 0 <= j < popcount(mask); 0 when mask is 0.
 
-    A reduction over the n positions (bit i is the one if it is set and j set
-    bits lie below it), so its result is computed once, not again in every
-    fusion that uses it.
+    Byte by byte through a 2 KB table (`SELECT8`): for n <= 8 one load, and only
+    scalar ops besides, so the fusions that use the result can each recompute
+    it without a reduction of its own.
     """
-    pos = jnp.arange(n, dtype=jnp.uint32)
-    m, jj = mask[..., None], jnp.asarray(j)[..., None]
-    below = lax.population_count(m & ((jnp.uint32(1) << pos) - 1)).astype(jnp.int32)
-    hit = (((m >> pos) & 1) != 0) & (below == jj)
-    return jnp.argmax(hit, -1).astype(jnp.int32)
+    table = jnp.asarray(SELECT8)
+    j = jnp.asarray(j).astype(jnp.int32)
+    out = jnp.zeros(jnp.shape(j), jnp.int32)
+    for k in range(-(-n // 8)):
+        byte = ((mask >> (8 * k)) & 0xFF).astype(jnp.int32)
+        c = lax.population_count(byte)
+        at = byte * 8 + jnp.clip(j, 0, 7)
+        pos = 8 * k + _take(table, at).astype(jnp.int32)
+        out = pos if n <= 8 else jnp.where((j >= 0) & (j < c), pos, out)
+        j = j - c
+    return out
+
+
+def _take(table, at):
+    """table[at] for a scalar or batched index (a dynamic slice when scalar: no
+    gather of its own in the hot loop)."""
+    if jnp.ndim(at) == 0:
+        return lax.dynamic_index_in_dim(table, at, 0, keepdims=False)
+    return table[at]
 
 
 def random_argmax(q, u, allowed=None):
@@ -112,6 +140,51 @@ def random_argmax(q, u, allowed=None):
     return nth_true(ties, j)
 
 
+def behaviour_draws(u, eps, n_actions: int):
+    """What an epsilon-greedy choice needs of its uniform number, before Q is known
+    (the training loop computes it for a whole block of iterations at once).
+
+    Args:
+      u: float32 [...] uniforms in [0, 1); eps: float [...] (or []) exploration
+        probabilities in [0, 1].
+
+    Returns:
+      (explore int32 [...]: the uniform action floor(u / eps * A) where u < eps,
+      else -1; picks int8 or int32 [..., A]: entry n - 1 is the tie to take when
+      n actions tie, min(floor(v * n), n - 1) with v = (u - eps) / (1 - eps)
+      again uniform in [0, 1)).
+    """
+    A = n_actions
+    eps = jnp.asarray(eps)
+    explore = u < eps
+    rand_a = jnp.clip(jnp.floor(u / jnp.maximum(eps, 1e-30) * A), 0, A - 1)
+    v = (u - eps) / jnp.maximum(1.0 - eps, 1e-30)
+    n = jnp.arange(1, A + 1, dtype=jnp.int32)
+    picks = jnp.clip(jnp.floor(v[..., None] * n).astype(jnp.int32), 0, n - 1)
+    small = jnp.int8 if A <= 127 else jnp.int32
+    return jnp.where(explore, rand_a, -1).astype(jnp.int32), picks.astype(small)
+
+
+def epsilon_greedy_drawn(q, explore, picks):
+    """The epsilon-greedy action of q [A] from `behaviour_draws` (one row):
+    `explore` if it is >= 0, else tie number picks[n - 1] of the n maxima."""
+    A = q.shape[-1]
+    if A > MASK_BITS:
+        return jnp.where(explore >= 0, explore, _greedy_long(q, picks)).astype(
+            jnp.int32
+        )
+    mask = tie_mask(q)
+    n = lax.population_count(mask).astype(jnp.int32)
+    j = _take(picks, jnp.maximum(n - 1, 0)).astype(jnp.int32)
+    return jnp.where(explore >= 0, explore, nth_bit(mask, j, A)).astype(jnp.int32)
+
+
+def _greedy_long(q, picks):
+    ties = q == q.max(-1, keepdims=True)
+    n = jnp.sum(ties, -1)
+    return nth_true(ties, picks[jnp.maximum(n - 1, 0)])
+
+
 def epsilon_greedy(q, eps, u):
     """Epsilon-greedy action from one uniform number, ties broken at random.
 
@@ -119,6 +192,9 @@ def epsilon_greedy(q, eps, u):
 
         if u < eps: a = floor(u / eps * A)                # uniform action
         else:       a = uniform choice among argmax ties  # from (u - eps) / (1 - eps)
+
+    (`behaviour_draws` then `epsilon_greedy_drawn`, the training loop's two
+    halves).
 
     Args:
       q: float [A] action values of the current state.
@@ -128,12 +204,7 @@ def epsilon_greedy(q, eps, u):
     Returns:
       int32 [] action.
     """
-    A = q.shape[-1]
-    explore = u < eps
-    rand_a = jnp.clip(jnp.floor(u / jnp.maximum(eps, 1e-30) * A), 0, A - 1)
-    v = (u - eps) / jnp.maximum(1.0 - eps, 1e-30)
-    greedy_a = random_argmax(q, v)
-    return jnp.where(explore, rand_a, greedy_a).astype(jnp.int32)
+    return epsilon_greedy_drawn(q, *behaviour_draws(u, eps, q.shape[-1]))
 
 
 def greedy_policy(q) -> jax.Array:
@@ -144,7 +215,9 @@ def greedy_policy(q) -> jax.Array:
 
 __all__ = [
     "MASK_BITS",
+    "behaviour_draws",
     "epsilon_greedy",
+    "epsilon_greedy_drawn",
     "greedy_policy",
     "nth_bit",
     "nth_true",

@@ -4,7 +4,8 @@ An *iteration* is one real transition sampled from the true model; a *trial* is
 one episode (docs/design.md, "Agents"). One iteration is three parts:
 
   * act: the state (the current one, or a uniformly random one), then the
-    epsilon-greedy action from one uniform number (`policy.epsilon_greedy`);
+    epsilon-greedy action from one uniform number (`policy.epsilon_greedy`; its
+    Q-free half, `policy.behaviour_draws`, is computed per block: `draws`);
   * the world: the successor drawn from the true model's cumulative
     probabilities, and its canonical count slot (only the training loop knows
     the true model);
@@ -33,7 +34,7 @@ from mfpt_jax.agents import _random, core, dyna
 from mfpt_jax.agents.config import Static
 from mfpt_jax.agents.core import AgentState, Spec
 from mfpt_jax.agents.model import canonical_slots
-from mfpt_jax.agents.policy import epsilon_greedy
+from mfpt_jax.agents.policy import behaviour_draws, epsilon_greedy_drawn
 from mfpt_jax.agents.table import Counters, row
 from mfpt_jax.mdp import TabularMDP
 
@@ -134,23 +135,35 @@ def sample_world(env: World, s, a, w, K: int):
     return s2, pw[k, 1], pw[k, 3].astype(jnp.int32), pw[:, 0].astype(jnp.int32)
 
 
-def step(spec: Spec, env: World, state: AgentState, w) -> AgentState:
+def draws(spec: Spec, state: AgentState, w, first):
+    """`policy.behaviour_draws` of a block's iterations first, first + 1, ...
+    from their words w [L, ...] (vectorised: the hot loop then does no division
+    and no float arithmetic to act)."""
+    st = spec.static
+    it = first + jnp.arange(w.shape[0], dtype=jnp.int32)
+    eps = jax.vmap(
+        lambda i: core.schedule(st.epsilon_fn, state.hyper.epsilon, i, jnp.float32)
+    )(it)
+    return behaviour_draws(_random.unit(w[:, 0]), eps, spec.num_actions)
+
+
+def step(spec: Spec, env: World, state: AgentState, w, drawn) -> AgentState:
     """One iteration of the training loop.
 
     Args:
       w: uint32 [2 * len(slots(spec))] the iteration's random words.
+      drawn: its row of `draws`: (explore int32 [], picks [A]).
     """
     st, K = spec.static, spec.layout.K
     tab = state.table
     c = Counters.of(state.counters)
     it = c.iterations
     alpha = core.schedule(st.alpha_fn, state.hyper.alpha, it, tab.dtype)
-    eps = core.schedule(st.epsilon_fn, state.hyper.epsilon, it, jnp.float32)
     # Act.
     draw_state = env.starts[_random.below(w[1], env.n_starts)]
     s = draw_state if st.sampling == "uniform" else c.state
     blk = row(tab, s)  # [A, C]
-    a = epsilon_greedy(blk[:, 0], eps, _random.unit(w[0]))
+    a = epsilon_greedy_drawn(blk[:, 0], *drawn)
     # The world.
     s2, r, kc, nxt = sample_world(env, s, a, w, K)
     flags = env.flags[s2]  # bit 0: terminal, bit 1: trials stop here
@@ -206,6 +219,7 @@ def run_until(spec: Spec, env: World, state: AgentState, end, L: int) -> AgentSt
     def block_body(state):
         first = iterations(state)
         w = _random.words(state.key, first, L, sl)
+        explore, picks = draws(spec, state, w, first)
         stop = jnp.minimum(first + L, end)
 
         def inner_cond(state):
@@ -213,7 +227,8 @@ def run_until(spec: Spec, env: World, state: AgentState, end, L: int) -> AgentSt
             return go & (pending(state) == 0) if st.uses_mfpt else go
 
         def inner_body(state):
-            return step(spec, env, state, row(w, iterations(state) - first))
+            i = iterations(state) - first
+            return step(spec, env, state, row(w, i), (row(explore, i), row(picks, i)))
 
         if not st.uses_mfpt:
             return lax.while_loop(inner_cond, inner_body, state)
@@ -238,6 +253,7 @@ def run_until(spec: Spec, env: World, state: AgentState, end, L: int) -> AgentSt
 __all__ = [
     "BLOCK",
     "World",
+    "draws",
     "eval_mask",
     "make_world",
     "run_until",
