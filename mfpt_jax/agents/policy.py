@@ -15,6 +15,8 @@ greedy actions. With 24-bit `u` the bias of either pick is below 2^-24 * A.
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -59,36 +61,39 @@ def tie_mask(q, allowed=None):
     return lax.reduce((q, bits), init, larger, (q.ndim - 1,))[1]
 
 
-def _select8() -> np.ndarray:
-    """int8 [256 * 8]: entry 8 b + j is the position of the j-th (0-based) set
-    bit of the byte b (0 where b has at most j set bits)."""
-    out = np.zeros((256, 8), np.int8)
-    for b in range(256):
-        ones = [i for i in range(8) if b >> i & 1]
-        out[b, : len(ones)] = ones
+SELECT_BITS = 10  # masks of up to this many bits index one table directly
+
+
+@functools.cache
+def select_table(width: int) -> np.ndarray:
+    """int8 [2**width * width]: entry width * m + j is the position of the j-th
+    (0-based) set bit of m (0 where m has at most j set bits)."""
+    out = np.zeros((2**width, width), np.int8)
+    for m in range(2**width):
+        ones = [i for i in range(width) if m >> i & 1]
+        out[m, : len(ones)] = ones
     return out.ravel()
-
-
-SELECT8 = _select8()
 
 
 def nth_bit(mask, j, n: int):
     """int32 [...]: position of the j-th (0-based) set bit of `mask` (uint32)
-    among its n low bits, 0 <= j < popcount(mask); 0 when mask is 0.
+    among its n low bits, for 0 <= j < max(popcount(mask), 1) (the caller's
+    promise: no clipping here); 0 when mask is 0.
 
-    Byte by byte through a 2 KB table (`SELECT8`): for n <= 8 one load, and only
-    scalar ops besides, so the fusions that use the result can each recompute
-    it without a reduction of its own.
+    A table lookup (`select_table`; for n > SELECT_BITS byte by byte), so the
+    fusions that use the result can each recompute it at the cost of a load.
     """
-    table = jnp.asarray(SELECT8)
     j = jnp.asarray(j).astype(jnp.int32)
+    if n <= SELECT_BITS:
+        at = mask.astype(jnp.int32) * n + j
+        return _take(jnp.asarray(select_table(n)), at).astype(jnp.int32)
+    table = jnp.asarray(select_table(8))
     out = jnp.zeros(jnp.shape(j), jnp.int32)
     for k in range(-(-n // 8)):
         byte = ((mask >> (8 * k)) & 0xFF).astype(jnp.int32)
         c = lax.population_count(byte)
-        at = byte * 8 + jnp.clip(j, 0, 7)
-        pos = 8 * k + _take(table, at).astype(jnp.int32)
-        out = pos if n <= 8 else jnp.where((j >= 0) & (j < c), pos, out)
+        pos = 8 * k + _take(table, byte * 8 + jnp.clip(j, 0, 7)).astype(jnp.int32)
+        out = jnp.where((j >= 0) & (j < c), pos, out)
         j = j - c
     return out
 
@@ -175,7 +180,7 @@ def epsilon_greedy_drawn(q, explore, picks):
         )
     mask = tie_mask(q)
     n = lax.population_count(mask).astype(jnp.int32)
-    j = _take(picks, jnp.maximum(n - 1, 0)).astype(jnp.int32)
+    j = _take(picks, n - 1).astype(jnp.int32)  # n = 0 (mask 0): clamped to 0
     return jnp.where(explore >= 0, explore, nth_bit(mask, j, A)).astype(jnp.int32)
 
 
