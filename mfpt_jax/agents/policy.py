@@ -39,7 +39,9 @@ MASK_BITS = 32  # rows up to this long use the bit-mask path of `random_argmax`
 
 def tie_mask(q, allowed=None):
     """uint32 [...]: bit i set iff entry i of `q [..., n]` (n <= 32) is a maximum
-    over the allowed entries; 0 when none is allowed or an allowed entry is NaN.
+    over the allowed entries; 0 when none is allowed. With a NaN among the
+    allowed entries the mask is some subset of them (no NaN test in the hot
+    loop's reduction).
 
     One pass: a reduction over (value, bit) pairs that keeps the larger value and
     ORs the bits of equal ones (a max and then a comparison with it would be two
@@ -51,11 +53,12 @@ def tie_mask(q, allowed=None):
         q = jnp.where(allowed, q, -jnp.inf)
         bits = jnp.where(allowed, bits, jnp.uint32(0))
 
-    def larger(x, y):  # (value, bits) of the maxima of two sets; NaN absorbs
+    def larger(x, y):  # (value, bits) of the maxima of two sets
         (qx, bx), (qy, by) = x, y
         keep_x, keep_y = qx >= qy, qy >= qx
-        q = jnp.where(keep_x | (qx != qx), qx, qy)
-        return q, jnp.where(keep_x, bx, 0) | jnp.where(keep_y, by, 0)
+        return jnp.where(keep_x, qx, qy), jnp.where(keep_x, bx, 0) | jnp.where(
+            keep_y, by, 0
+        )
 
     init = (jnp.array(-jnp.inf, q.dtype), jnp.uint32(0))
     return lax.reduce((q, bits), init, larger, (q.ndim - 1,))[1]
