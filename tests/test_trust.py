@@ -46,6 +46,69 @@ def test_epsilon_greedy_breaks_ties_uniformly_and_explores_uniformly(eps):
     np.testing.assert_allclose(counts / n, expected, atol=3 / n)
 
 
+def numpy_tie_pick(q, u, allowed):
+    """The documented tie-break: the floor(u * n)-th (clipped) of the n allowed
+    maxima of q, 0 when nothing is allowed."""
+    acts = [a for a in range(len(q)) if allowed[a]]
+    if not acts:
+        return 0
+    best = max(q[a] for a in acts)
+    ties = [a for a in acts if q[a] == best]
+    j = int(np.floor(np.float32(u) * np.float32(len(ties))))
+    return ties[min(j, len(ties) - 1)]
+
+
+@pytest.mark.parametrize("n", [1, 2, 5, 9, 10, 11, 17, 32, 33, 40])
+def test_random_argmax_picks_the_documented_tie_at_every_row_length(n):
+    """Rows of up to 10 entries use one select table, up to 32 a byte table,
+    longer ones a rank matrix: all must give the formula's choice."""
+    rng = np.random.default_rng(n)
+    q = rng.integers(0, 3, (400, n)).astype(np.float32)
+    q[rng.random(q.shape) < 0.1] = -np.inf
+    allowed = rng.random(q.shape) < 0.7
+    u = rng.random(400).astype(np.float32)
+    u[:20] = np.float32(1 - 2**-24)  # u * n rounds up to n
+    u[20:40] = 0.0
+    got = policy.random_argmax(jnp.asarray(q), jnp.asarray(u))
+    want = [numpy_tie_pick(q[i], u[i], np.ones(n, bool)) for i in range(400)]
+    np.testing.assert_array_equal(np.asarray(got), want)
+    got = policy.random_argmax(jnp.asarray(q), jnp.asarray(u), jnp.asarray(allowed))
+    want = [numpy_tie_pick(q[i], u[i], allowed[i]) for i in range(400)]
+    np.testing.assert_array_equal(np.asarray(got), want)
+
+
+@pytest.mark.parametrize("n", [4, 9, 12, 40])
+def test_epsilon_greedy_follows_its_formula_on_ties_and_exploration(n):
+    rng = np.random.default_rng(100 + n)
+    q = rng.integers(0, 2, (500, n)).astype(np.float32)
+    u = rng.random(500).astype(np.float32)
+    eps = np.float32(0.3)
+    got = jax.jit(jax.vmap(lambda qi, ui: policy.epsilon_greedy(qi, eps, ui)))(
+        jnp.asarray(q), jnp.asarray(u)
+    )
+    want = []
+    for qi, ui in zip(q, u, strict=True):
+        if ui < eps:
+            want.append(min(int(np.floor(ui / eps * np.float32(n))), n - 1))
+        else:
+            v = (ui - eps) / (np.float32(1) - eps)
+            want.append(numpy_tie_pick(qi, v, np.ones(n, bool)))
+    np.testing.assert_array_equal(np.asarray(got), want)
+
+
+def test_nth_bit_finds_the_jth_set_bit():
+    rng = np.random.default_rng(7)
+    for n in (3, 10, 20, 32):
+        masks = rng.integers(1, 2**n, 300, dtype=np.uint64).astype(np.uint32)
+        ones = [[i for i in range(n) if int(m) >> i & 1] for m in masks]
+        j = np.array([rng.integers(len(o)) for o in ones], np.int32)
+        got = policy.nth_bit(jnp.asarray(masks), jnp.asarray(j), n)
+        np.testing.assert_array_equal(
+            np.asarray(got), [o[k] for o, k in zip(ones, j, strict=True)]
+        )
+    assert int(policy.nth_bit(jnp.uint32(0), 0, 9)) == 0
+
+
 def test_the_evaluated_policy_is_the_lowest_index_argmax():
     q = jnp.array([[0.0, 1.0, 1.0], [2.0, 2.0, 2.0]])
     assert policy.greedy_policy(q).tolist() == [1, 0]
