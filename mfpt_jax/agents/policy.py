@@ -158,39 +158,21 @@ def behaviour_draws(u, eps, n_actions: int):
 
     Returns:
       (explore int32 [...]: the uniform action floor(u / eps * A) where u < eps,
-      else -1; picks int8 or int32 [..., A]: entry n - 1 is the tie to take when
-      n actions tie, min(floor(v * n), n - 1) with v = (u - eps) / (1 - eps)
-      again uniform in [0, 1)).
+      else -1; v float [...]: (u - eps) / (1 - eps), again uniform in [0, 1),
+      which picks among the greedy ties).
     """
     A = n_actions
     eps = jnp.asarray(eps)
     explore = u < eps
     rand_a = jnp.clip(jnp.floor(u / jnp.maximum(eps, 1e-30) * A), 0, A - 1)
     v = (u - eps) / jnp.maximum(1.0 - eps, 1e-30)
-    n = jnp.arange(1, A + 1, dtype=jnp.int32)
-    picks = jnp.clip(jnp.floor(v[..., None] * n).astype(jnp.int32), 0, n - 1)
-    small = jnp.int8 if A <= 127 else jnp.int32
-    return jnp.where(explore, rand_a, -1).astype(jnp.int32), picks.astype(small)
+    return jnp.where(explore, rand_a, -1).astype(jnp.int32), v
 
 
-def epsilon_greedy_drawn(q, explore, picks):
+def epsilon_greedy_drawn(q, explore, v):
     """The epsilon-greedy action of q [A] from `behaviour_draws` (one row):
-    `explore` if it is >= 0, else tie number picks[n - 1] of the n maxima."""
-    A = q.shape[-1]
-    if A > MASK_BITS:
-        return jnp.where(explore >= 0, explore, _greedy_long(q, picks)).astype(
-            jnp.int32
-        )
-    mask = tie_mask(q)
-    n = lax.population_count(mask).astype(jnp.int32)
-    j = _take(picks, n - 1).astype(jnp.int32)  # n = 0 (mask 0): clamped to 0
-    return jnp.where(explore >= 0, explore, nth_bit(mask, j, A)).astype(jnp.int32)
-
-
-def _greedy_long(q, picks):
-    ties = q == q.max(-1, keepdims=True)
-    n = jnp.sum(ties, -1)
-    return nth_true(ties, picks[jnp.maximum(n - 1, 0)])
+    `explore` if it is >= 0, else `random_argmax(q, v)`."""
+    return jnp.where(explore >= 0, explore, random_argmax(q, v)).astype(jnp.int32)
 
 
 def epsilon_greedy(q, eps, u):

@@ -152,7 +152,7 @@ def step(spec: Spec, env: World, state: AgentState, w, drawn) -> AgentState:
 
     Args:
       w: uint32 [2 * len(slots(spec))] the iteration's random words.
-      drawn: its row of `draws`: (explore int32 [], picks [A]).
+      drawn: its row of `draws`: (explore int32 [], v float32 []).
     """
     st, K = spec.static, spec.layout.K
     tab = state.table
@@ -219,7 +219,7 @@ def run_until(spec: Spec, env: World, state: AgentState, end, L: int) -> AgentSt
     def block_body(state):
         first = iterations(state)
         w = _random.words(state.key, first, L, sl)
-        explore, picks = draws(spec, state, w, first)
+        explore, v = draws(spec, state, w, first)
         stop = jnp.minimum(first + L, end)
 
         def inner_cond(state):
@@ -228,7 +228,7 @@ def run_until(spec: Spec, env: World, state: AgentState, end, L: int) -> AgentSt
 
         def inner_body(state):
             i = iterations(state) - first
-            return step(spec, env, state, row(w, i), (row(explore, i), row(picks, i)))
+            return step(spec, env, state, row(w, i), (row(explore, i), row(v, i)))
 
         if not st.uses_mfpt:
             return lax.while_loop(inner_cond, inner_body, state)
