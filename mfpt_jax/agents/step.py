@@ -138,7 +138,7 @@ def sample_world(env: World, s, a, w, K: int):
 def draws(spec: Spec, state: AgentState, w, first):
     """`policy.behaviour_draws` of a block's iterations first, first + 1, ...
     from their words w [L, ...] (vectorised: the hot loop then does no division
-    and no float arithmetic to act)."""
+    to act, only the tie mask of Q and a multiply by the tie count)."""
     st = spec.static
     it = first + jnp.arange(w.shape[0], dtype=jnp.int32)
     eps = jax.vmap(
