@@ -233,20 +233,23 @@ def search(
         cand = jnp.where(ok, cand, S)
         ok &= c.level[cand] == _BIG
 
-        def tree(claim):  # a child is proposed once: by its main successor, via
-            # the slot it sits in (so no two windows' lanes name the same state)
-            return ok & (mslot[cand] == slot_of), claim
-
-        def any_edge(claim):  # several found states can propose one: the
-            # smallest candidate id wins
-            cf, okf = cand.reshape(-1), ok.reshape(-1)
-            claim = claim.at[jnp.where(okf, cf, S)].min(jnp.where(okf, gid, _BIG))
-            return (okf & (claim[cf] == gid)).reshape(W, RM), claim
-
+        # phase 2 (any edge): several found states can propose one; the
+        # smallest candidate id wins. Both phases are computed and selected
+        # (O(W R M) each): a lax.cond carrying `claim` copied its S + 1 entries
+        # twice per window (O(S) per step: ~3 s per search at 10^6 states).
+        cf, okf = cand.reshape(-1), ok.reshape(-1)
         if main is None:
-            win, claim = any_edge(c.claim)
+            edge = okf
         else:
-            win, claim = lax.cond(c.phase == 1, tree, any_edge, c.claim)
+            edge = okf & (c.phase == 2)
+        claim = c.claim.at[jnp.where(edge, cf, S)].min(jnp.where(edge, gid, _BIG))
+        win = (edge & (claim[cf] == gid)).reshape(W, RM)
+        if main is not None:
+            # phase 1 (the greedy paths): a child is proposed once, by its main
+            # successor, via the slot it sits in (so no two windows' lanes name
+            # the same state)
+            tree = ok & (mslot[cand] == slot_of)
+            win = jnp.where(c.phase == 1, tree, win)
         cand, win = cand.reshape(-1), win.reshape(-1)
         r = ranks(win)
         n_new = r[-1] + 1

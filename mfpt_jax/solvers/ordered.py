@@ -212,11 +212,15 @@ def _mfpt_vi(
                 search_window=sweeps.search_window(S),
                 num_slots=num_slots,
             )
-            return (b if order == "mfpt" else levels.reverse(b)), (level, g)
+            fresh = jnp.array(S + 1, jnp.int32)  # no check since this build
+            return (b if order == "mfpt" else levels.reverse(b)), (level, g, fresh)
 
         def check(v, n, token):  # rebuild only if the levels no longer fit
-            bad = levels.inconsistent(token[0], main_of(v)[0], live)
-            return bad > S // sweeps.REBUILD_FRACTION
+            level, g, before = token
+            bad = levels.inconsistent(level, main_of(v)[0], live).astype(jnp.int32)
+            many = bad > S // sweeps.REBUILD_MANY
+            stuck = (bad > S // sweeps.REBUILD_FRACTION) & (bad >= before)
+            return many | stuck, (level, g, bad)
 
         def first(token):  # a sweep moves values C levels on: check when through
             return -(-levels.depth(token[0]) // colours)
@@ -224,6 +228,7 @@ def _mfpt_vi(
         token = (
             jnp.full(S + 1, levels.BIG, jnp.int32),
             levels.graph(bk, target, depth),
+            jnp.array(S + 1, jnp.int32),
         )
         v, n, delta = sweeps.reordered(
             bk, v0, tol, max_sweeps, window, build, mfpt_every, token, check, first

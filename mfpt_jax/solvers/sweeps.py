@@ -15,10 +15,17 @@ from mfpt_jax.solvers import backup, banded, levels
 from mfpt_jax.solvers.backup import Backup
 from mfpt_jax.solvers.banded import Bands
 
-# With level bands the order is rebuilt only when more than S / REBUILD_FRACTION
-# states' main successors no longer lead one level down (greedy ties flip between
-# equally short moves all the time without changing any level).
+# With level bands the order is rebuilt only when many states' main successors
+# no longer lead one level down: more than S / REBUILD_MANY of them, or more than
+# S / REBUILD_FRACTION and no fewer than at the previous check. While the values
+# converge, the greedy policy of the early sweeps points some states sideways or
+# back (~4-10 % of the states of open and obstacle grids with slip 0.1), and those
+# violations die out by themselves; a level order rebuilt for that passing policy
+# is worse than the one it replaces (316 x 316, slip 0.1: five rebuilds, ~0.1 s
+# each, and no sweep saved). A wrong order (step costs that make the shortest
+# path in hops not the best one) leaves most states misordered, and keeps them so.
 REBUILD_FRACTION = 64
+REBUILD_MANY = 8
 
 
 def default_window(S: int) -> int:
@@ -132,7 +139,8 @@ def reordered(
     the due sweeps after it (`next_due`), where `check` says so.
 
     `build(v, n, token) -> (bands, token)`: the bands for the values V [S]
-    before sweep n; `check(v, n, token) -> bool` (cheap; default: always True);
+    before sweep n; `check(v, n, token) -> (bool, token)` (cheap; default:
+    always True);
     `token` carries what they share (e.g. the last levels; its initial value
     has the structure of those `build` returns); `first(token) -> int`: the
     first due sweep of the doubling schedule (default 1).
@@ -168,7 +176,8 @@ def reordered(
 
         need = n == 0
         if check is not None:
-            need |= check(v, n, token)
+            want, token = check(v, n, token)
+            need |= want
         else:
             need = jnp.array(True)
         x, bands, L, token = lax.cond(need, switch, lambda t: (x, bands, L, t), token)
