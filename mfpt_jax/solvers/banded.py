@@ -14,8 +14,11 @@ With one state per band this is the plain in-place Gauss-Seidel sweep
 
 The model is laid out once per order in sweep positions (`layout`): successor
 *positions* [M, S + W] and, with state rewards, the reward of entering each
-successor slot, so that a window is M contiguous slices, M 1-D gathers, one
-fused combine and one in-place write.
+position [S + W], so that a window is M contiguous slices, gathers at the same
+M W positions from the values and the rewards, one fused combine and one
+in-place write. (The rewards of every successor slot as an [M, S + W] array,
+as before, gave the same numbers but made a sweep read 8 M bytes more per
+state: ~3x a Jacobi sweep's memory traffic at 10^6 states.)
 """
 
 from __future__ import annotations
@@ -34,8 +37,8 @@ class Sorted(NamedTuple):
     0, never live) so that every window slice stays inside the arrays."""
 
     succ: jax.Array  # int32 [M, S + W] positions of the successor slots
-    rs: jax.Array  # float [M, S + W] reward of entering each slot (state rewards),
-    #                or [0]
+    rs: jax.Array  # float [S + W] reward of entering each position (state
+    #                rewards; 0 on the pad), or [0]
     prob: jax.Array  # float [A, K] shared, or [A, K, S + W]
     rew: jax.Array  # float [A, S + W] expected rewards, or [0] (state rewards)
     live: jax.Array  # bool [S + W] non-terminal
@@ -108,7 +111,7 @@ def layout(bk: Backup, bands: Bands, window: int) -> Sorted:
     spos = pad(spos, S)  # dummies read position S (a dummy, value 0)
     state_reward = bk.rew.ndim == 1
     if state_reward:
-        rs = pad(jnp.stack([bk.rew[t] for t in slots]))
+        rs = pad(bk.rew[order])
         rew = jnp.zeros(0, bk.rew.dtype)
     else:
         rs = jnp.zeros(0, bk.rew.dtype)
@@ -121,13 +124,13 @@ def layout(bk: Backup, bands: Bands, window: int) -> Sorted:
 def _window_values(L: Sorted, x: jax.Array, lo, W: int, A: int, K: int):
     """max_a Q of the W states at positions lo .. lo + W - 1 (0 where not live)."""
     M = L.succ.shape[0]
-    state_reward = L.rs.ndim == 2
+    state_reward = L.rs.shape[0] != 0
     shared = M == K
     take = lambda a: lax.dynamic_slice_in_dim(a, lo, W, axis=a.ndim - 1)  # noqa: E731
     idx = take(L.succ)  # [M, W]
     u = x[idx]  # one gather for all slots (measured faster than M 1-D gathers)
-    if state_reward:
-        u = take(L.rs) + L.gamma * u
+    if state_reward:  # the reward of entering each successor, at the same slots
+        u = L.rs[idx] + L.gamma * u
     cols = None if M > _MAX_UNROLL else [u[m] for m in range(M)]
 
     def finish(acc, a):  # acc = sum_k p u: add the expected reward unless rho
