@@ -12,6 +12,12 @@ of this sweep and the old values of its own and later windows:
 With one state per band this is the plain in-place Gauss-Seidel sweep
 (`backup.gs_sweep`); with one band it is a Jacobi sweep.
 
+With state rewards (Q = sum_k p (rho + gamma V)[s'_k]) the sweep carries, in
+place of V, what a predecessor reads of each state: z = rho + gamma V (`encode`,
+`decode`), so that a window gathers M values and no rewards (measured ~2x faster
+sweeps at 10^5 states than gathering V and rho). The numbers then differ from
+the V-carrying sweep by rounding (|dV| ~ eps |z| / gamma).
+
 The model is laid out once per order in sweep positions (`layout`): successor
 *positions* [M, S + W] and, with state rewards, the reward of entering each
 position [S + W], so that a window is M contiguous slices, gathers at the same
@@ -121,16 +127,52 @@ def layout(bk: Backup, bands: Bands, window: int) -> Sorted:
     return Sorted(spos, rs, prob, rew, live, bk.gamma, bk.coef)
 
 
+def state_rewards(L: Sorted) -> bool:
+    """Whether the sweep carries z = rho + gamma V (state rewards) instead of V."""
+    return L.rs.shape[0] != 0
+
+
+def encode(L: Sorted, x: jax.Array) -> jax.Array:
+    """Values in sweep positions [S + W] -> the vector the sweep carries."""
+    return L.rs + L.gamma * x if state_rewards(L) else x
+
+
+def decode(L: Sorted, z: jax.Array, *, num_actions: int) -> jax.Array:
+    """The carried vector -> values in sweep positions [S + W]. With gamma = 0
+    (z = rho whatever V) V is read off z by one backup of every position."""
+    if not state_rewards(L):
+        return z
+    g = L.gamma
+    K = L.prob.shape[1]
+    n = z.shape[0]
+
+    def direct(z):
+        return _window_values(L, z, 0, n, int(num_actions), K)
+
+    return lax.cond(g > 0, lambda z: (z - L.rs) / g, direct, z)
+
+
+def change(L: Sorted, new: jax.Array, old: jax.Array) -> jax.Array:
+    """max |dV| between two carried vectors: float []."""
+    d = jnp.max(jnp.abs(new - old))
+    if not state_rewards(L):
+        return d
+    g = L.gamma
+    return d / jnp.where(g > 0, g, 1.0)  # gamma = 0: z never changes
+
+
 def _window_values(L: Sorted, x: jax.Array, lo, W: int, A: int, K: int):
-    """max_a Q of the W states at positions lo .. lo + W - 1 (0 where not live)."""
+    """max_a Q of the W states at positions lo .. lo + W - 1 (0 where not live),
+    from the carried vector x (V, or z = rho + gamma V with state rewards)."""
     M = L.succ.shape[0]
-    state_reward = L.rs.shape[0] != 0
+    state_reward = state_rewards(L)
     shared = M == K
     take = lambda a: lax.dynamic_slice_in_dim(a, lo, W, axis=a.ndim - 1)  # noqa: E731
-    idx = take(L.succ)  # [M, W]
-    u = x[idx]  # one gather for all slots (measured faster than M 1-D gathers)
-    if state_reward:  # the reward of entering each successor, at the same slots
-        u = L.rs[idx] + L.gamma * u
+    # unsigned and promised in bounds: no index normalisation per element
+    idx = take(L.succ).astype(jnp.uint32)  # [M, W]
+    # one gather for all slots (measured faster than M 1-D gathers); with state
+    # rewards these are already rho + gamma V
+    u = x.at[idx].get(mode="promise_in_bounds")
     cols = None if M > _MAX_UNROLL else [u[m] for m in range(M)]
 
     def finish(acc, a):  # acc = sum_k p u: add the expected reward unless rho
@@ -176,7 +218,8 @@ def sweep(L: Sorted, x: jax.Array, bands: Bands, *, window: int, num_actions: in
 
     Args:
       L: `layout(bk, bands, window)`.
-      x: [S + W] values in sweep positions (x[i] = V[order[i]]; 0 on the pad).
+      x: [S + W] the carried vector in sweep positions (`encode` of the values
+        x[i] = V[order[i]], 0 on the pad).
       bands: the windows (`bands.starts[:count]`).
       window: static W.
       num_actions: static A.
@@ -188,11 +231,14 @@ def sweep(L: Sorted, x: jax.Array, bands: Bands, *, window: int, num_actions: in
     A = int(num_actions)
     K = L.prob.shape[1]
     lane = jnp.arange(W, dtype=jnp.int32)
+    state_reward = state_rewards(L)
 
     def body(i, x):
         lo = bands.starts[i]
         n = bands.starts[i + 1] - lo
         new = _window_values(L, x, lo, W, A, K)
+        if state_reward:
+            new = lax.dynamic_slice_in_dim(L.rs, lo, W) + L.gamma * new
         # The barrier keeps the gathers and the combine one kernel (into a fresh
         # buffer) and the in-place write a second one.
         new = lax.optimization_barrier(new)

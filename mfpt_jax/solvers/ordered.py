@@ -118,9 +118,9 @@ def _prioritized_vi(
             return backup.gs_sweep(rw, v, order, banded.inverse(order), window=window)
         bands = banded.block_bands(order, band_size)
         L = banded.layout(bk, bands, band_size)
-        x = banded.to_positions(v, bands, band_size)
+        x = banded.encode(L, banded.to_positions(v, bands, band_size))
         x = banded.sweep(L, x, bands, window=band_size, num_actions=A)
-        new = banded.to_states(x, bands)
+        new = banded.to_states(banded.decode(L, x, num_actions=A), bands)
         return new, jnp.abs(new - v)
 
     def cond(c):

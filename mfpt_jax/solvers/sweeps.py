@@ -123,12 +123,14 @@ def run(bk, L, x, bands, tol, max_sweeps, window):
         return (c[1] < max_sweeps) & (c[2] > tol)
 
     def body(c):
-        x, n, _ = c
-        new = banded.sweep(L, x, bands, window=window, num_actions=A)
-        return new, n + 1, jnp.max(jnp.abs(new - x))
+        z, n, _ = c
+        new = banded.sweep(L, z, bands, window=window, num_actions=A)
+        return new, n + 1, banded.change(L, new, z)
 
     inf = jnp.array(jnp.inf, x.dtype)
-    x, n, delta = lax.while_loop(cond, body, (x, jnp.array(0), inf))
+    z = banded.encode(L, x)
+    z, n, delta = lax.while_loop(cond, body, (z, jnp.array(0), inf))
+    x = banded.decode(L, z, num_actions=A)
     return banded.to_states(x, bands), n, delta
 
 
@@ -160,19 +162,20 @@ def reordered(
     ids = jnp.arange(S, dtype=jnp.int32)
     bands = Bands(ids, ids, jnp.zeros_like(shape.starts), jnp.array(0, jnp.int32))
     L = banded.layout(bk, bands, window)
-    x = banded.to_positions(v0, bands, window)
+    x = banded.encode(L, banded.to_positions(v0, bands, window))
 
     def more(n, delta):
         return (n < max_sweeps) & (delta > tol)
 
     def epoch(c):
         x, n, delta, bands, L, token, start = c
-        v = banded.to_states(x, bands)
+        v = banded.to_states(banded.decode(L, x, num_actions=A), bands)
 
         def switch(token):
             new, token = build(v, n, token)
-            x = banded.to_positions(v, new, window)
-            return x, new, banded.layout(bk, new, window), token
+            L = banded.layout(bk, new, window)
+            x = banded.encode(L, banded.to_positions(v, new, window))
+            return x, new, L, token
 
         need = n == 0
         if check is not None:
@@ -188,7 +191,7 @@ def reordered(
         def inner(ic):
             x, n, _ = ic
             new = banded.sweep(L, x, bands, window=window, num_actions=A)
-            return new, n + 1, jnp.max(jnp.abs(new - x))
+            return new, n + 1, banded.change(L, new, x)
 
         x, n, delta = lax.while_loop(
             lambda ic: more(ic[1], ic[2]) & (ic[1] < stop), inner, (x, n, delta)
@@ -199,5 +202,5 @@ def reordered(
     one = jnp.array(1, jnp.int32)
     init = (x, jnp.array(0, jnp.int32), inf, bands, L, token, one)
     c = lax.while_loop(lambda c: more(c[1], c[2]), epoch, init)
-    x, n, delta, bands = c[:4]
-    return banded.to_states(x, bands), n, delta
+    x, n, delta, bands, L = c[:5]
+    return banded.to_states(banded.decode(L, x, num_actions=A), bands), n, delta
