@@ -30,8 +30,11 @@ REBUILD_MANY = 8
 
 def default_window(S: int) -> int:
     """Window W of the banded sweeps and of the level search for S states: the
-    most states one vectorised step backs up (static)."""
-    return int(min(max(S, 1), 1024 if S > 50_000 else 256))
+    most states one vectorised step backs up (static). With `default_colours`,
+    measured on 316 x 316 (slip 0.1) and 46^3 grids: W 2048 with C = S / 1500
+    took 0.24 s where W 1024 with C = S / 600 took 0.33 s (a few more sweeps,
+    fewer and fuller steps)."""
+    return int(min(max(S, 1), 2048 if S > 50_000 else 256))
 
 
 def search_window(S: int) -> int:
@@ -43,9 +46,9 @@ def search_window(S: int) -> int:
 def default_colours(S: int) -> int:
     """Colours C of the level bands (static): bands are the classes
     ``level mod C``, so a sweep has about C + S / W steps. Small models take few
-    large bands (a step costs ~5 us whatever its size); large ones one band per
-    level."""
-    return int(max(16, min(4096, S // 600)))
+    large bands (a step costs ~5 us whatever its size); large ones about one
+    band per level or two of a 2D grid (a sweep then moves values C levels on)."""
+    return int(max(16, min(4096, S // 1500)))
 
 
 def num_windows(S: int, window: int, colours: int) -> int:
