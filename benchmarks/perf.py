@@ -13,8 +13,10 @@ its own), contender and peer on the same model in the same run:
           plus the previous MFPT method ("jacobi") as a baseline row at 316x316.
   goal 2  value_iteration to V* (tol 1e-6, gamma 0.99) on 100x100 (10^4) vs
           pymdptoolbox ValueIteration on the same sparse model (same stopping
-          threshold, same answer): target >= 10x; value_iteration and mfpt_vi on
-          1000x1000: target < 60 s each.
+          threshold, same answer): target >= 10x; value_iteration on 1000x1000:
+          target < 60 s. mfpt_vi against value_iteration in the same process
+          (benchmarks/vi_speed.py: 2D 100^2, 316^2, 1000^2 with slip 0 and 0.1,
+          3D 46^3): target no slower in seconds, fewer sweeps; 1000^2 < 60 s.
   goals 3-5 (learners, end to end, sharding) take tens of minutes and are measured
           by their own scripts; their rows are read from those result files:
             3  results/benchmarks/learners.json (benchmarks/learners.py: JAX vs numba)
@@ -152,8 +154,9 @@ def case_spsolve(n, dim, repeats):
 
 
 def case_vi(n, solver, repeats, aot):
-    """value_iteration / mfpt_vi on an open n x n grid; aot: compile ahead of time
-    and time one call of the executable (for runs of a minute)."""
+    """value_iteration on an open n x n grid; aot: compile ahead of time and time
+    one call of the executable (for runs of a minute). (mfpt_vi's rows come from
+    benchmarks/vi_speed.py, against value_iteration in the same process.)"""
     import numpy as np
 
     jax = _jax()
@@ -164,7 +167,7 @@ def case_vi(n, solver, repeats, aot):
     mdp = env.to_mdp(gamma=GAMMA)
     S = env.num_states
     info = {"S": S, "solver": solver}
-    if solver == "value_iteration":
+    if solver == "value_iteration":  # the only one
         if not aot:
             sol, ts = _timed(
                 lambda: jax.block_until_ready(mj.value_iteration(mdp, tol=TOL_VI)),
@@ -180,39 +183,6 @@ def case_vi(n, solver, repeats, aot):
             info["compile_s"] = time.perf_counter() - t
             t = time.perf_counter()
             sol = jax.block_until_ready(exe(mdp, v0, TOL_VI, rho))
-            ts = [time.perf_counter() - t]
-    else:
-        # tuned once on 316^2 (every 50, cap 20 was the fastest of 5/50, 20/50,
-        # 50/20): the order only needs a ranking; defaults below 20k states
-        every, cap = (50, 20) if S > 20_000 else (5, 50)
-        info.update(mfpt_every=every, mfpt_max_iters=cap)
-        target = np.arange(S) == env.goal
-        if not aot:
-            sol, ts = _timed(
-                lambda: jax.block_until_ready(
-                    mj.mfpt_vi(
-                        mdp, env.goal, tol=TOL_VI, mfpt_every=every, mfpt_max_iters=cap
-                    )
-                ),
-                repeats,
-            )
-        else:
-            v0 = vi._init_values(mdp, None)
-            method = vi._mfpt_method("auto", S)
-            tol64 = 1e-10
-            lay, rho = backup.model_info(mdp)  # as mfpt_vi calls it
-            kw = dict(
-                max_sweeps=100_000,
-                mfpt_every=every,
-                method=method,
-                max_iters=cap,
-                layout=lay,
-            )
-            t = time.perf_counter()
-            exe = vi._mfpt_vi.lower(mdp, v0, target, TOL_VI, tol64, rho, **kw).compile()
-            info["compile_s"] = time.perf_counter() - t
-            t = time.perf_counter()
-            sol = jax.block_until_ready(exe(mdp, v0, target, TOL_VI, tol64, rho))
             ts = [time.perf_counter() - t]
     info.update(sweeps=int(sol.sweeps), converged=bool(sol.converged))
     return np.asarray(sol.values), ts, info
@@ -291,9 +261,7 @@ CASES = {
     "vi_100": lambda r: case_vi(100, "value_iteration", r, False),
     "vstar_100": lambda r: case_vstar(100),
     "pymdptoolbox_100": lambda r: case_pymdptoolbox(100, r),
-    "mfptvi_100": lambda r: case_vi(100, "mfpt_vi", r, False),
     "vi_1000": lambda r: case_vi(1000, "value_iteration", r, True),
-    "mfptvi_1000": lambda r: case_vi(1000, "mfpt_vi", r, True),
 }
 
 
@@ -506,21 +474,6 @@ def goal_rows(quick, timeout):
             ),
         )
     )
-    mv, mi = run_case("mfptvi_100", 3, timeout)
-    rows.append(
-        row(
-            2,
-            "mfpt_vi, gamma 0.99, tol 1e-6",
-            "100^2",
-            mi,
-            None,
-            "(smoke size)",
-            abs_err(mv, vstar),
-            "max |V - V*|",
-            mi,
-            None,
-        )
-    )
     if not quick:
         v6, i6 = run_case("vi_1000", 1, max(timeout, 1800))
         rows.append(
@@ -537,19 +490,48 @@ def goal_rows(quick, timeout):
                 None,
             )
         )
-        m6, j6 = run_case("mfptvi_1000", 1, max(timeout, 3600))
+    rows += mfpt_vi_rows(quick, timeout)
+    return rows
+
+
+def mfpt_vi_rows(quick, timeout):
+    """mfpt_vi against value_iteration, both timed in one fresh process per case
+    (benchmarks/vi_speed.py: open grids, gamma 0.99, tol 1e-6; --quick: up to
+    10^5 states). ratio = value_iteration s / mfpt_vi s: >= 1 is the goal."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import vi_speed
+
+    rows = []
+    for dim, side, slip, repeats in vi_speed.QUICK if quick else vi_speed.FULL:
+        r = vi_speed.run_child(dim, side, slip, repeats, max(timeout, 1800), ENV)
+        size = f"{side}^{dim}"
+        if "error" in r:
+            c = p = None
+            info = r
+        else:
+            c = r["solvers"]["mfpt_vi"]
+            p = r["solvers"]["value_iteration"]
+            c = dict(c, peak_rss_mb=r["peak_rss_mb"])
+            info = {k: v for k, v in r.items() if k != "solvers"}
+        target = "<= value_iteration s, fewer sweeps"
+        if side**dim >= 10**6:
+            target += "; < 60 s"
+        note = ""
+        if c is not None:
+            note = f"sweeps {c['sweeps']} vs {p['sweeps']}"
         rows.append(
             row(
                 2,
-                "mfpt_vi, gamma 0.99, tol 1e-6",
-                "1000^2",
-                j6,
-                None,
-                "< 60 s",
-                abs_err(m6, v6),
+                f"mfpt_vi vs value_iteration, slip {slip:g}",
+                size,
+                c,
+                p,
+                target,
+                r.get("max_dv"),
                 "max |V - V_value_iteration|",
-                j6,
-                None,
+                dict(info, mfpt_vi=c),
+                p,
+                note,
             )
         )
     return rows
