@@ -81,6 +81,35 @@ def test_banded_gauss_seidel_backs_up_each_block_from_the_values_before_it(
     np.testing.assert_allclose(sol.values, V, atol=1e-12)
 
 
+@pytest.mark.parametrize("gamma", [0.95, 0.0])
+def test_banded_sweeps_with_state_rewards_back_up_each_block_as_the_oracle(gamma):
+    # grid rewards depend on the state entered only: the sweep carries
+    # rho + gamma V instead of V (with gamma 0 V is read back by a backup)
+    env, P, R, terminal = maze()
+    mdp = env.to_mdp(gamma=gamma)
+    assert backup.model_info(mdp)[0].state_reward
+    n = env.num_states
+    order = np.random.default_rng(4).permutation(n)
+    v0 = np.linspace(-30.0, 60.0, n) * ~terminal
+    for size in (2, 7, n):
+        V = v0.copy()
+        for _ in range(3):
+            V = numpy_block_sweep(P, R, terminal, gamma, V, order, size)
+        sol = mj.gauss_seidel(
+            mdp, order=order, max_sweeps=3, tol=1e-300, band_size=size, v0=v0
+        )
+        np.testing.assert_allclose(sol.values, V, atol=1e-10, err_msg=str(size))
+        # the stopping test reads |dV| back from the carried vector
+        last = numpy_block_sweep(P, R, terminal, gamma, V, order, size)
+        one_more = mj.gauss_seidel(
+            mdp, order=order, max_sweeps=4, tol=1e-300, band_size=size, v0=v0
+        )
+        if gamma > 0:
+            np.testing.assert_allclose(
+                float(one_more.residual), np.max(np.abs(last - V)), rtol=1e-6
+            )
+
+
 def test_banded_gauss_seidel_leaves_states_missing_from_the_order_alone(random_mdp):
     P, R, terminal, mdp = random_mdp
     order = np.array([6, 1, 4, 0, 2])  # 3, 5 and 7 are never updated

@@ -218,9 +218,9 @@ def _mfpt_vi(
         def check(v, n, token):  # rebuild only if the levels no longer fit
             level, g, before = token
             bad = levels.inconsistent(level, main_of(v)[0], live).astype(jnp.int32)
-            many = bad > S // sweeps.REBUILD_MANY
-            stuck = (bad > S // sweeps.REBUILD_FRACTION) & (bad >= before)
-            return many | stuck, (level, g, bad)
+            slow = bad.astype(jnp.float32) >= sweeps.REBUILD_SHRINK * before
+            stuck = (bad > S // sweeps.REBUILD_FRACTION) & slow
+            return stuck, (level, g, bad)
 
         def first(token):  # a sweep moves values C levels on: check when through
             return -(-levels.depth(token[0]) // colours)

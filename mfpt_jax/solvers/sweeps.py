@@ -15,17 +15,21 @@ from mfpt_jax.solvers import backup, banded, levels
 from mfpt_jax.solvers.backup import Backup
 from mfpt_jax.solvers.banded import Bands
 
-# With level bands the order is rebuilt only when many states' main successors
-# no longer lead one level down: more than S / REBUILD_MANY of them, or more than
-# S / REBUILD_FRACTION and no fewer than at the previous check. While the values
-# converge, the greedy policy of the early sweeps points some states sideways or
-# back (~4-10 % of the states of open and obstacle grids with slip 0.1), and those
-# violations die out by themselves; a level order rebuilt for that passing policy
-# is worse than the one it replaces (316 x 316, slip 0.1: five rebuilds, ~0.1 s
-# each, and no sweep saved). A wrong order (step costs that make the shortest
-# path in hops not the best one) leaves most states misordered, and keeps them so.
+# With level bands the order is rebuilt only when more than S / REBUILD_FRACTION
+# states' main successors no longer lead one level down AND their number shrank
+# by less than a tenth (REBUILD_SHRINK) since the previous check. While the
+# values converge, the greedy policy of the early sweeps points many states
+# sideways or back (~4-10 % of the states of open and obstacle grids with slip
+# 0.1 at 10^5 states; 77 % of a 1000 x 1000 grid two sweeps in, before the
+# values have crossed it), and those violations die out by themselves; a level
+# order rebuilt for that passing policy is worse than the one it replaces
+# (316 x 316, slip 0.1: five rebuilds of ~0.1 s and no sweep saved; 1000 x
+# 1000: rebuilt whenever more than S / 8 were misordered, depth 1000 -> 1808,
+# six rebuilds of ~1 s and 143 sweeps; with this rule 3 rebuilds, 112 sweeps).
+# A wrong order (step costs that make the path with fewest hops not the best
+# one) keeps most states misordered from check to check, and is rebuilt.
 REBUILD_FRACTION = 64
-REBUILD_MANY = 8
+REBUILD_SHRINK = 0.9
 
 
 def default_window(S: int) -> int:
