@@ -81,10 +81,10 @@ def test_banded_gauss_seidel_backs_up_each_block_from_the_values_before_it(
     np.testing.assert_allclose(sol.values, V, atol=1e-12)
 
 
-@pytest.mark.parametrize("gamma", [0.95, 0.0])
+@pytest.mark.parametrize("gamma", [0.95, 1.0])
 def test_banded_sweeps_with_state_rewards_back_up_each_block_as_the_oracle(gamma):
     # grid rewards depend on the state entered only: the sweep carries
-    # rho + gamma V instead of V (with gamma 0 V is read back by a backup)
+    # rho + gamma V instead of V, and reads V and |dV| back from it
     env, P, R, terminal = maze()
     mdp = env.to_mdp(gamma=gamma)
     assert backup.model_info(mdp)[0].state_reward
@@ -104,10 +104,9 @@ def test_banded_sweeps_with_state_rewards_back_up_each_block_as_the_oracle(gamma
         one_more = mj.gauss_seidel(
             mdp, order=order, max_sweeps=4, tol=1e-300, band_size=size, v0=v0
         )
-        if gamma > 0:
-            np.testing.assert_allclose(
-                float(one_more.residual), np.max(np.abs(last - V)), rtol=1e-6
-            )
+        np.testing.assert_allclose(
+            float(one_more.residual), np.max(np.abs(last - V)), rtol=1e-6
+        )
 
 
 def test_banded_gauss_seidel_leaves_states_missing_from_the_order_alone(random_mdp):

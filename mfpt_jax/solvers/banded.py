@@ -137,28 +137,16 @@ def encode(L: Sorted, x: jax.Array) -> jax.Array:
     return L.rs + L.gamma * x if state_rewards(L) else x
 
 
-def decode(L: Sorted, z: jax.Array, *, num_actions: int) -> jax.Array:
-    """The carried vector -> values in sweep positions [S + W]. With gamma = 0
-    (z = rho whatever V) V is read off z by one backup of every position."""
-    if not state_rewards(L):
-        return z
-    g = L.gamma
-    K = L.prob.shape[1]
-    n = z.shape[0]
-
-    def direct(z):
-        return _window_values(L, z, 0, n, int(num_actions), K)
-
-    return lax.cond(g > 0, lambda z: (z - L.rs) / g, direct, z)
+def decode(L: Sorted, z: jax.Array) -> jax.Array:
+    """The carried vector -> values in sweep positions [S + W] (gamma > 0, as
+    every model has)."""
+    return (z - L.rs) / L.gamma if state_rewards(L) else z
 
 
 def change(L: Sorted, new: jax.Array, old: jax.Array) -> jax.Array:
     """max |dV| between two carried vectors: float []."""
     d = jnp.max(jnp.abs(new - old))
-    if not state_rewards(L):
-        return d
-    g = L.gamma
-    return d / jnp.where(g > 0, g, 1.0)  # gamma = 0: z never changes
+    return d / L.gamma if state_rewards(L) else d
 
 
 def _window_values(L: Sorted, x: jax.Array, lo, W: int, A: int, K: int):

@@ -120,7 +120,7 @@ def _prioritized_vi(
         L = banded.layout(bk, bands, band_size)
         x = banded.encode(L, banded.to_positions(v, bands, band_size))
         x = banded.sweep(L, x, bands, window=band_size, num_actions=A)
-        new = banded.to_states(banded.decode(L, x, num_actions=A), bands)
+        new = banded.to_states(banded.decode(L, x), bands)
         return new, jnp.abs(new - v)
 
     def cond(c):

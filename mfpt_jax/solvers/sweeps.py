@@ -137,7 +137,7 @@ def run(bk, L, x, bands, tol, max_sweeps, window):
     inf = jnp.array(jnp.inf, x.dtype)
     z = banded.encode(L, x)
     z, n, delta = lax.while_loop(cond, body, (z, jnp.array(0), inf))
-    x = banded.decode(L, z, num_actions=A)
+    x = banded.decode(L, z)
     return banded.to_states(x, bands), n, delta
 
 
@@ -176,7 +176,7 @@ def reordered(
 
     def epoch(c):
         x, n, delta, bands, L, token, start = c
-        v = banded.to_states(banded.decode(L, x, num_actions=A), bands)
+        v = banded.to_states(banded.decode(L, x), bands)
 
         def switch(token):
             new, token = build(v, n, token)
@@ -210,4 +210,4 @@ def reordered(
     init = (x, jnp.array(0, jnp.int32), inf, bands, L, token, one)
     c = lax.while_loop(lambda c: more(c[1], c[2]), epoch, init)
     x, n, delta, bands, L = c[:5]
-    return banded.to_states(banded.decode(L, x, num_actions=A), bands), n, delta
+    return banded.to_states(banded.decode(L, x), bands), n, delta
