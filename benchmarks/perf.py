@@ -334,7 +334,7 @@ def abs_err(a, b):
 
 def row(goal, what, size, c, p, target, accuracy, acc_name, c_info, p_info, note=""):
     ratio = None
-    if c is not None and p is not None:
+    if c and p and "median_s" in c and "median_s" in p:  # not a failed case
         ratio = p["median_s"] / c["median_s"]
     return {
         "goal": goal,
