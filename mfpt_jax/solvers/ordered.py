@@ -118,9 +118,9 @@ def _prioritized_vi(
             return backup.gs_sweep(rw, v, order, banded.inverse(order), window=window)
         bands = banded.block_bands(order, band_size)
         L = banded.layout(bk, bands, band_size)
-        x = banded.to_positions(v, bands, band_size)
+        x = banded.encode(L, banded.to_positions(v, bands, band_size))
         x = banded.sweep(L, x, bands, window=band_size, num_actions=A)
-        new = banded.to_states(x, bands)
+        new = banded.to_states(banded.decode(L, x), bands)
         return new, jnp.abs(new - v)
 
     def cond(c):
@@ -212,11 +212,15 @@ def _mfpt_vi(
                 search_window=sweeps.search_window(S),
                 num_slots=num_slots,
             )
-            return (b if order == "mfpt" else levels.reverse(b)), (level, g)
+            fresh = jnp.array(S + 1, jnp.int32)  # no check since this build
+            return (b if order == "mfpt" else levels.reverse(b)), (level, g, fresh)
 
         def check(v, n, token):  # rebuild only if the levels no longer fit
-            bad = levels.inconsistent(token[0], main_of(v)[0], live)
-            return bad > S // sweeps.REBUILD_FRACTION
+            level, g, before = token
+            bad = levels.inconsistent(level, main_of(v)[0], live).astype(jnp.int32)
+            slow = bad.astype(jnp.float32) >= sweeps.REBUILD_SHRINK * before
+            stuck = (bad > S // sweeps.REBUILD_FRACTION) & slow
+            return stuck, (level, g, bad)
 
         def first(token):  # a sweep moves values C levels on: check when through
             return -(-levels.depth(token[0]) // colours)
@@ -224,6 +228,7 @@ def _mfpt_vi(
         token = (
             jnp.full(S + 1, levels.BIG, jnp.int32),
             levels.graph(bk, target, depth),
+            jnp.array(S + 1, jnp.int32),
         )
         v, n, delta = sweeps.reordered(
             bk, v0, tol, max_sweeps, window, build, mfpt_every, token, check, first

@@ -16,15 +16,29 @@ from mfpt_jax.solvers.backup import Backup
 from mfpt_jax.solvers.banded import Bands
 
 # With level bands the order is rebuilt only when more than S / REBUILD_FRACTION
-# states' main successors no longer lead one level down (greedy ties flip between
-# equally short moves all the time without changing any level).
+# states' main successors no longer lead one level down AND their number shrank
+# by less than a tenth (REBUILD_SHRINK) since the previous check. While the
+# values converge, the greedy policy of the early sweeps points many states
+# sideways or back (~4-10 % of the states of open and obstacle grids with slip
+# 0.1 at 10^5 states; 77 % of a 1000 x 1000 grid two sweeps in, before the
+# values have crossed it), and those violations die out by themselves; a level
+# order rebuilt for that passing policy is worse than the one it replaces
+# (316 x 316, slip 0.1: five rebuilds of ~0.1 s and no sweep saved; 1000 x
+# 1000: rebuilt whenever more than S / 8 were misordered, depth 1000 -> 1808,
+# six rebuilds of ~1 s and 143 sweeps; with this rule 3 rebuilds, 112 sweeps).
+# A wrong order (step costs that make the path with fewest hops not the best
+# one) keeps most states misordered from check to check, and is rebuilt.
 REBUILD_FRACTION = 64
+REBUILD_SHRINK = 0.9
 
 
 def default_window(S: int) -> int:
     """Window W of the banded sweeps and of the level search for S states: the
-    most states one vectorised step backs up (static)."""
-    return int(min(max(S, 1), 1024 if S > 50_000 else 256))
+    most states one vectorised step backs up (static). With `default_colours`,
+    measured on 316 x 316 (slip 0.1) and 46^3 grids: W 2048 with C = S / 1500
+    took 0.24 s where W 1024 with C = S / 600 took 0.33 s (a few more sweeps,
+    fewer and fuller steps)."""
+    return int(min(max(S, 1), 2048 if S > 50_000 else 256))
 
 
 def search_window(S: int) -> int:
@@ -36,9 +50,9 @@ def search_window(S: int) -> int:
 def default_colours(S: int) -> int:
     """Colours C of the level bands (static): bands are the classes
     ``level mod C``, so a sweep has about C + S / W steps. Small models take few
-    large bands (a step costs ~5 us whatever its size); large ones one band per
-    level."""
-    return int(max(16, min(4096, S // 600)))
+    large bands (a step costs ~5 us whatever its size); large ones about one
+    band per level or two of a 2D grid (a sweep then moves values C levels on)."""
+    return int(max(16, min(4096, S // 1500)))
 
 
 def num_windows(S: int, window: int, colours: int) -> int:
@@ -116,12 +130,14 @@ def run(bk, L, x, bands, tol, max_sweeps, window):
         return (c[1] < max_sweeps) & (c[2] > tol)
 
     def body(c):
-        x, n, _ = c
-        new = banded.sweep(L, x, bands, window=window, num_actions=A)
-        return new, n + 1, jnp.max(jnp.abs(new - x))
+        z, n, _ = c
+        new = banded.sweep(L, z, bands, window=window, num_actions=A)
+        return new, n + 1, banded.change(L, new, z)
 
     inf = jnp.array(jnp.inf, x.dtype)
-    x, n, delta = lax.while_loop(cond, body, (x, jnp.array(0), inf))
+    z = banded.encode(L, x)
+    z, n, delta = lax.while_loop(cond, body, (z, jnp.array(0), inf))
+    x = banded.decode(L, z)
     return banded.to_states(x, bands), n, delta
 
 
@@ -132,7 +148,8 @@ def reordered(
     the due sweeps after it (`next_due`), where `check` says so.
 
     `build(v, n, token) -> (bands, token)`: the bands for the values V [S]
-    before sweep n; `check(v, n, token) -> bool` (cheap; default: always True);
+    before sweep n; `check(v, n, token) -> (bool, token)` (cheap; default:
+    always True);
     `token` carries what they share (e.g. the last levels; its initial value
     has the structure of those `build` returns); `first(token) -> int`: the
     first due sweep of the doubling schedule (default 1).
@@ -152,23 +169,25 @@ def reordered(
     ids = jnp.arange(S, dtype=jnp.int32)
     bands = Bands(ids, ids, jnp.zeros_like(shape.starts), jnp.array(0, jnp.int32))
     L = banded.layout(bk, bands, window)
-    x = banded.to_positions(v0, bands, window)
+    x = banded.encode(L, banded.to_positions(v0, bands, window))
 
     def more(n, delta):
         return (n < max_sweeps) & (delta > tol)
 
     def epoch(c):
         x, n, delta, bands, L, token, start = c
-        v = banded.to_states(x, bands)
+        v = banded.to_states(banded.decode(L, x), bands)
 
         def switch(token):
             new, token = build(v, n, token)
-            x = banded.to_positions(v, new, window)
-            return x, new, banded.layout(bk, new, window), token
+            L = banded.layout(bk, new, window)
+            x = banded.encode(L, banded.to_positions(v, new, window))
+            return x, new, L, token
 
         need = n == 0
         if check is not None:
-            need |= check(v, n, token)
+            want, token = check(v, n, token)
+            need |= want
         else:
             need = jnp.array(True)
         x, bands, L, token = lax.cond(need, switch, lambda t: (x, bands, L, t), token)
@@ -179,7 +198,7 @@ def reordered(
         def inner(ic):
             x, n, _ = ic
             new = banded.sweep(L, x, bands, window=window, num_actions=A)
-            return new, n + 1, jnp.max(jnp.abs(new - x))
+            return new, n + 1, banded.change(L, new, x)
 
         x, n, delta = lax.while_loop(
             lambda ic: more(ic[1], ic[2]) & (ic[1] < stop), inner, (x, n, delta)
@@ -190,5 +209,5 @@ def reordered(
     one = jnp.array(1, jnp.int32)
     init = (x, jnp.array(0, jnp.int32), inf, bands, L, token, one)
     c = lax.while_loop(lambda c: more(c[1], c[2]), epoch, init)
-    x, n, delta, bands = c[:4]
-    return banded.to_states(x, bands), n, delta
+    x, n, delta, bands, L = c[:5]
+    return banded.to_states(banded.decode(L, x), bands), n, delta
