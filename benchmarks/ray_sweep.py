@@ -22,6 +22,10 @@ reuse), and the driver's append cost per row (the only serial step of a sweep on
 N machines): `ResultsFile.append` of this sweep's real rows, one row and one
 cell (S rows) a call, to a fresh file, and as timed inside the Ray sweeps.
 
+First, the ceiling without Ray: the same cells split over 1 and 2 plain
+processes started at once (warm walls; `--plain-only` runs just that), i.e. what
+two CPUs of this machine give two independent jobs.
+
     python benchmarks/ray_sweep.py            # 8 cells of dyna_q on 16x16, 16 seeds
     python benchmarks/ray_sweep.py --quick    # smaller budget
 
@@ -134,6 +138,34 @@ def _ray_run(cells, folder, n_cpus, ref):
     return out
 
 
+def _plain_processes(a, folder, n):
+    """The ceiling without Ray: the cells split over n plain processes started at
+    once (cells i, i + n, ...), each running its share cold and then warm; the
+    warm wall is the slowest process's. What the CPUs give two independent jobs
+    on this machine, with no Ray processes beside them."""
+    import subprocess
+
+    argv = [sys.executable, __file__, "--_share", str(n), "--_folder", str(folder)]
+    argv += ["--cells", str(a.cells), "--seeds", str(a.seeds), "--side", str(a.side)]
+    argv += ["--algorithm", a.algorithm, "--iterations", str(a.iterations)]
+    argv += ["--eval-every", str(a.eval_every)]
+    procs = [
+        subprocess.Popen([*argv, "--_index", str(i)], stdout=subprocess.PIPE, text=True)
+        for i in range(n)
+    ]
+    walls = [json.loads(pr.communicate()[0].strip().splitlines()[-1]) for pr in procs]
+    return {"processes": n, "warm_wall_s": max(w["warm"] for w in walls), "each": walls}
+
+
+def _share_main(a):
+    cells = _cells(a)[a._index :: a._share]
+    walls = {}
+    for phase in ("cold", "warm"):
+        name = f"plain{a._share}-{a._index}-{phase}"
+        walls[phase] = _sweep(cells, a._folder, name)[0]
+    print(json.dumps(walls), flush=True)
+
+
 def _append_cost(rows, folder, reps):
     from mfpt_jax.experiments import ResultsFile
 
@@ -169,7 +201,17 @@ def main(argv=None):
         "--quick", action="store_true", help="12x12, 8 seeds, 5000 iterations"
     )
     p.add_argument("--out", default=str(OUT))
+    p.add_argument(
+        "--plain-only",
+        action="store_true",
+        help="only the ceiling without Ray (the cells over 1 and 2 plain processes)",
+    )
+    for hidden in ("--_share", "--_index"):  # one process of that ceiling
+        p.add_argument(hidden, type=int, default=None, help=argparse.SUPPRESS)
+    p.add_argument("--_folder", default=None, help=argparse.SUPPRESS)
     a = p.parse_args(argv)
+    if a._share is not None:
+        return _share_main(a)
     if a.quick:
         a.side, a.seeds, a.iterations = 12, 8, 5_000
     if a.cells < 8:
@@ -192,6 +234,17 @@ def main(argv=None):
         "load_before": load_before,
     }
     with tempfile.TemporaryDirectory() as folder:
+        plain = {n: _plain_processes(a, folder, n) for n in (1, 2)}
+        res["plain"] = plain
+        res["plain_speedup_1_to_2"] = plain[1]["warm_wall_s"] / plain[2]["warm_wall_s"]
+        print(
+            f"plain processes, warm: 1: {plain[1]['warm_wall_s']:.1f} s, 2: "
+            f"{plain[2]['warm_wall_s']:.1f} s ({res['plain_speedup_1_to_2']:.2f}x)",
+            flush=True,
+        )
+        if a.plain_only:
+            Path(a.out).write_text(json.dumps(res, indent=1, default=str) + "\n")
+            return None
         local = {}
         for phase in ("cold", "warm"):
             wall, rows = _sweep(cells, folder, f"local-{phase}")
@@ -216,7 +269,12 @@ def main(argv=None):
     ) / statistics.mean(r1["warm"]["task_wall_s"])
     per_row = res["append"]["one_cell"]["per_row_s"]
     res["driver_rows_per_s"] = 1 / per_row
-    keys = ("speedup_1_to_2_cpus", "ray1_over_local", "task_slowdown_2_vs_1_cpus")
+    keys = (
+        "speedup_1_to_2_cpus",
+        "plain_speedup_1_to_2",
+        "ray1_over_local",
+        "task_slowdown_2_vs_1_cpus",
+    )
     print(json.dumps({k: res[k] for k in keys}))
     print("slots busy (warm):", [res["ray"][n]["warm"]["slots_busy"] for n in (1, 2)])
     print(
