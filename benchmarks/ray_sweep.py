@@ -107,6 +107,7 @@ def _ray_run(cells, folder, n_cpus, ref):
                 "wall_s": wall,
                 "task_wall_s": [t["wall_s"] for t in run.tasks],
                 "task_pids": [t["pid"] for t in run.tasks],
+                "task_cores": [t.get("cores") for t in run.tasks],
                 "task_devices": sorted({t["devices"] for t in run.tasks}),
                 "overhead_per_task_s": (wall * n_cpus - inside) / len(run.tasks),
                 # share of the wall x CPUs spent inside tasks: how busy Ray kept

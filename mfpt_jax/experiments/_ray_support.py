@@ -152,3 +152,53 @@ def check_address(text: str) -> str:
 def _port_ok(m) -> bool:
     port = m.group(2)
     return port is None or 1 <= int(port) <= 65535
+
+
+# The core locks this process holds (open files keep their flocks; the kernel
+# releases them when the process exits).
+_HELD_CORES: list = []
+
+
+def claim_cores(n: int, folder: str | None = None) -> list[int] | None:
+    """Pins this process (all its threads) to n cores no other claimant on this
+    machine holds, and returns them; None (left unpinned) if fewer than n are free
+    or the platform cannot pin.
+
+    A Ray worker's `num_cpus` is a count, not a set of cores, and an unpinned JAX
+    process runs slower on a small machine than one pinned to a core (measured:
+    `benchmarks/ray_sweep.py`). Cores are claimed with an exclusive flock on one
+    file per core in `folder` (default: <tmp>/mfpt-jax-cores); a process keeps
+    its cores for its lifetime (a reused Ray worker for all its tasks), and a
+    claim is released when its process exits, however it exits.
+    """
+    if _HELD_CORES:
+        return [c for c, _ in _HELD_CORES]
+    if not hasattr(os, "sched_setaffinity"):
+        return None
+    import fcntl
+    import tempfile
+
+    folder = folder or os.path.join(tempfile.gettempdir(), "mfpt-jax-cores")
+    os.makedirs(folder, exist_ok=True)
+    held = []
+    for core in sorted(os.sched_getaffinity(0)):
+        f = open(os.path.join(folder, f"core-{core}.lock"), "a")  # noqa: SIM115
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            f.close()
+            continue
+        held.append((core, f))
+        if len(held) == n:
+            break
+    if len(held) < n:
+        for _, f in held:
+            f.close()
+        return None
+    cores = {c for c, _ in held}
+    tasks = "/proc/self/task"  # every thread of the process on Linux
+    for tid in os.listdir(tasks) if os.path.isdir(tasks) else [0]:
+        with contextlib.suppress(OSError):  # a thread may end meanwhile
+            os.sched_setaffinity(int(tid), cores)
+    _HELD_CORES.extend(held)
+    return sorted(cores)

@@ -62,6 +62,7 @@ from collections import deque
 from mfpt_jax.experiments._ray_support import (
     Stored,
     check_address,
+    claim_cores,
     describe,
     details,
     heartbeat,
@@ -94,10 +95,12 @@ class SweepError(RuntimeError):
         super().__init__("\n".join(lines))
 
 
-def _run_task(cell: Cell, seeds, fns):
-    """One task: the rows of `seeds` of `cell` (runs in a Ray worker)."""
+def _run_task(cell: Cell, seeds, fns, pin: int = 0):
+    """One task: the rows of `seeds` of `cell` (runs in a Ray worker; with pin > 0
+    the worker first pins itself to `pin` free cores of its node, once)."""
     import jax
 
+    cores = claim_cores(pin) if pin else None
     t0 = time.perf_counter()
     rows = run_cell(dataclasses.replace(cell, seeds=tuple(seeds)), fns=fns)
     return {
@@ -105,6 +108,7 @@ def _run_task(cell: Cell, seeds, fns):
         "pid": os.getpid(),
         "node": platform.node(),
         "devices": jax.device_count(),
+        "cores": cores,
         "wall_s": time.perf_counter() - t0,
     }
 
@@ -134,6 +138,10 @@ class RayExecutor:
         the cluster can run at once).
       init_kwargs: more `ray.init` arguments.
       task_options: more options of the Ray task (e.g. {"max_calls": 0}).
+      pin_cpus: each worker pins itself to `cpus_per_task` cores of its node that
+        no other worker holds (`_ray_support.claim_cores`; unpinned when none are
+        free). An unpinned JAX process ran 1.37x slower on the 2-core test
+        machine, and Ray's CPUs are a count, not cores.
 
     After a run, `tasks` holds one dict per finished task (label, seeds, pid,
     node, devices, wall_s in the task, latency_s from submission to storage,
@@ -151,6 +159,7 @@ class RayExecutor:
     max_in_flight: int | None = None
     init_kwargs: dict = dataclasses.field(default_factory=dict)
     task_options: dict = dataclasses.field(default_factory=dict)
+    pin_cpus: bool = True
 
     def __post_init__(self):
         for name, low, none in [
@@ -164,6 +173,8 @@ class RayExecutor:
             if not (none and v is None) and (type(v) is not int or v < low):
                 what = "None or an int" if none else "an int"
                 raise ValueError(f"{name} must be {what} >= {low}, got {v!r}")
+        if not isinstance(self.pin_cpus, bool):
+            raise TypeError(f"pin_cpus must be a bool, got {self.pin_cpus!r}")
         g = self.gpus_per_task
         if isinstance(g, bool) or not isinstance(g, int | float) or not g >= 0:
             raise ValueError(f"gpus_per_task must be a number >= 0, got {g!r}")
@@ -252,6 +263,7 @@ class RayExecutor:
         self.driver_s = 0.0
         claims = Claims(store.path)
         remote = self._remote(ray)
+        pin = self.cpus_per_task if self.pin_cpus else 0
         fns_ref = ray.put(fns)  # pickled once, not once a task
         store.load()  # a file that is not a results file fails here, before compute
         stored = Stored(store.path)
@@ -298,7 +310,7 @@ class RayExecutor:
                     continue
                 left[k] = 0
                 for chunk in self._chunks(seeds):
-                    ref = remote.remote(c, chunk, fns_ref)
+                    ref = remote.remote(c, chunk, fns_ref, pin)
                     flying[ref] = _Task(c, k, chunk, time.perf_counter())
                     left[k] += 1
 
@@ -336,7 +348,10 @@ class RayExecutor:
                 else:
                     rows.extend(out["rows"])
                     info.update(
-                        {k: out[k] for k in ("pid", "node", "devices", "wall_s")}
+                        {
+                            k: out[k]
+                            for k in ("pid", "node", "devices", "cores", "wall_s")
+                        }
                     )
                 infos.append((t, info))
             # the driver's I/O errors are not the tasks': they stop the sweep
