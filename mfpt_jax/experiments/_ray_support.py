@@ -179,10 +179,13 @@ def claim_cores(n: int, folder: str | None = None) -> list[int] | None:
     import tempfile
 
     folder = folder or os.path.join(tempfile.gettempdir(), "mfpt-jax-cores")
-    os.makedirs(folder, exist_ok=True)
     held = []
     for core in sorted(os.sched_getaffinity(0)):
-        f = open(os.path.join(folder, f"core-{core}.lock"), "a")  # noqa: SIM115
+        try:  # a folder we cannot write (another user's): no pinning
+            os.makedirs(folder, exist_ok=True)
+            f = open(os.path.join(folder, f"core-{core}.lock"), "a")  # noqa: SIM115
+        except OSError:
+            break
         try:
             fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
