@@ -11,8 +11,6 @@ import sys
 
 import pytest
 
-from mfpt_jax.experiments._ray_support import claim_cores
-
 CLAIM = """
 import json, os, sys, time
 from mfpt_jax.experiments._ray_support import claim_cores
