@@ -15,9 +15,9 @@ from pathlib import Path
 # JAX's persistent compilation cache, for this process and the ones the tests
 # start (CLI runs, notebooks): a program compiled once in the run is loaded from
 # disk by the other pytest-xdist worker and by later test modules (each module
-# drops its in-memory cache, below), instead of compiled again. A learner's train
-# program costs 20-70 s to compile on a busy 2-core machine and about a third of
-# that to load. Set JAX_COMPILATION_CACHE_DIR to use another directory.
+# drops its in-memory cache, below), instead of compiled again (in a cold run it
+# saved ~5 % of test time; see docs/design.md, measured facts). Set
+# JAX_COMPILATION_CACHE_DIR to use another directory.
 os.environ.setdefault(
     "JAX_COMPILATION_CACHE_DIR", str(Path(__file__).resolve().parents[1] / ".cache/jax")
 )

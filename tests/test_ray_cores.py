@@ -68,7 +68,7 @@ def test_asking_for_more_cores_than_free_pins_nothing(tmp_path):
     p, out = _start(n, tmp_path)
     p.communicate("")
     assert out["cores"] is None
-    # and this process can still take all of them afterwards (nothing leaked)
+    # and a new process can still take all of them afterwards (nothing leaked)
     code = "import sys; from mfpt_jax.experiments._ray_support import claim_cores;"
     code += f"print(claim_cores({n - 1}, {str(tmp_path)!r}))"
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
