@@ -10,8 +10,11 @@ the compute seconds of exactly that many iterations without evaluation. Median
 and spread over seeds, next to the authors' recorded trials on 30x30.
 
 Part 2: raw Q-learning updates per second of the compiled loop, one seed and a
-64-seed batch (sequential and vectorised), next to a numba scalar loop doing the
-same update (episodic, epsilon-greedy, random restarts) on one core.
+64-seed batch (sequential and vectorised), next to numba scalar loops doing the
+same update (episodic, epsilon-greedy, random restarts) on one core: one with
+the library's random greedy ties (the same algorithm) and one with lowest-index
+ties (np.argmax, the rule before random ties); Dyna-Q against a numba Dyna-Q
+of the same replay rule.
 
 XLA:CPU's small-while-loop limit is raised (`mfpt_jax.agents.fast_cpu_loops`,
 bitwise the same results, 1.5-3x faster loops) unless --default-xla is given.
@@ -151,33 +154,85 @@ def part1(sides, seeds, algorithms, out):
     return rows
 
 
-def numba_q_learning(mdp, n, seed):
-    """A compiled runner of n episodic epsilon-greedy Q-learning updates in a
-    numba loop (deterministic successors, the same update and restart rule as
-    the library): run(r) -> (seconds, final Q)."""
+def numba_loops(mdp, seed, planning_steps=10):
+    """Compiled numba references of the library's loops on a deterministic world
+    (the same update, restart rule and epsilon; Q in float64): a dict name ->
+    run(n, r) -> (seconds, final Q) of n iterations with seed `seed + r`.
+
+    - "q_lowest": epsilon-greedy Q-learning, greedy ties to the lowest index
+      (np.argmax; the library's rule before random ties).
+    - "q_random": the library's Q-learning: one uniform u per step; u < eps
+      explores with action floor(u / eps * A), else (u - eps) / (1 - eps) picks
+      uniformly among the tied greedy actions (`policy.epsilon_greedy`).
+    - "dyna_q": that Q-learning plus `planning_steps` replays per step of a
+      random observed state and a random action tried there, through the
+      (deterministic) learned model (`agents.dyna`).
+    """
     import numba
 
     ns = np.asarray(mdp.next_state[..., 0])
     rw = np.asarray(mdp.reward[..., 0], np.float64)
     term = np.asarray(mdp.terminal)
     starts = np.flatnonzero(~term)
-    A = ns.shape[1]
+    S, A = ns.shape
     gamma, alpha, eps, T = float(mdp.gamma), 0.1, 0.5, 50
 
+    @numba.njit(cache=False, inline="always")
+    def act(qs, u, random_ties):
+        if u < eps:
+            return min(int(u / eps * A), A - 1)
+        if not random_ties:
+            return np.argmax(qs)
+        m, c = qs[0], 1
+        for i in range(1, A):
+            if qs[i] > m:
+                m, c = qs[i], 1
+            elif qs[i] == m:
+                c += 1
+        if c == 1:
+            return np.argmax(qs)
+        j = min(int((u - eps) / (1 - eps) * c), c - 1)
+        for i in range(A):
+            if qs[i] == m:
+                if j == 0:
+                    return i
+                j -= 1
+        return 0
+
     @numba.njit(cache=False)
-    def loop(q, n, seed):
+    def loop(q, n, seed, random_ties, replays):
         np.random.seed(seed)
         s = starts[np.random.randint(starts.size)]
         t = 0
+        seen = np.zeros(S, np.int64)
+        n_seen = 0
+        tried = np.zeros((S, A), np.bool_)
+        n_tried = np.zeros(S, np.int64)
         for _ in range(n):
-            u = np.random.random()
-            if u < eps:
-                a = min(int(u / eps * A), A - 1)
-            else:
-                a = np.argmax(q[s])
+            a = act(q[s], np.random.random(), random_ties)
             s2 = ns[s, a]
             boot = 0.0 if term[s2] else q[s2].max()
             q[s, a] += alpha * (rw[s, a] + gamma * boot - q[s, a])
+            if replays > 0:
+                if not tried[s, a]:
+                    tried[s, a] = True
+                    if n_tried[s] == 0:
+                        seen[n_seen] = s
+                        n_seen += 1
+                    n_tried[s] += 1
+                for _m in range(replays):
+                    sm = seen[np.random.randint(n_seen)]
+                    j = np.random.randint(n_tried[sm])
+                    am = 0
+                    for i in range(A):
+                        if tried[sm, i]:
+                            if j == 0:
+                                am = i
+                                break
+                            j -= 1
+                    sm2 = ns[sm, am]
+                    bm = 0.0 if term[sm2] else q[sm2].max()
+                    q[sm, am] += alpha * (rw[sm, am] + gamma * bm - q[sm, am])
             t += 1
             if term[s2] or t >= T:
                 s = starts[np.random.randint(starts.size)]
@@ -186,16 +241,23 @@ def numba_q_learning(mdp, n, seed):
                 s = s2
         return q
 
-    loop(np.zeros(ns.shape), 1000, 0)  # compile
+    def runner(random_ties, replays):
+        loop(np.zeros(ns.shape), 1000, 0, random_ties, replays)  # compile
 
-    def run(r):
-        """(seconds, Q) of one n-update run with seed `seed + r`."""
-        q = np.zeros(ns.shape)
-        t0 = time.perf_counter()
-        loop(q, n, seed + r)
-        return time.perf_counter() - t0, q
+        def run(n, r):
+            """(seconds, Q) of one n-iteration run with seed `seed + r`."""
+            q = np.zeros(ns.shape)
+            t0 = time.perf_counter()
+            loop(q, n, seed + r, random_ties, replays)
+            return time.perf_counter() - t0, q
 
-    return run
+        return run
+
+    return {
+        "q_lowest": runner(False, 0),
+        "q_random": runner(True, 0),
+        "dyna_q": runner(True, planning_steps),
+    }
 
 
 def part2(side, n, batch, out):
@@ -208,26 +270,61 @@ def part2(side, n, batch, out):
     nb = max(n // batch, 1)
     res = {}
     try:
-        numba_run = numba_q_learning(mdp, n, 0)
+        numba_runs = numba_loops(mdp, 0)
     except ImportError:
-        numba_run = None
-    # One seed, JAX and numba interleaved (the machine is shared: back-to-back
-    # blocks drifted by 2x), 5 pairs; the ratio is the median of paired ratios.
+        numba_runs = None
+    # One seed, JAX and the numba loops interleaved (the machine is shared:
+    # back-to-back blocks drifted by 2x), 5 rounds; each ratio is the median of
+    # the paired ratios of its round.
     kw1 = dict(kw, repeats=1)
-    jt, nt = [], []
+    jt, nt = [], {"q_lowest": [], "q_random": []}
     for r in range(5):
         jt.append(mj.time_train(key, mdp, cfg, iterations=n, **kw1))
-        if numba_run is not None:
-            nt.append(numba_run(r)[0])
+        for name in nt if numba_runs is not None else ():
+            nt[name].append(numba_runs[name](n, r)[0])
     res["jax_single"] = n / float(np.median(jt))
-    if numba_run is not None:
-        res["numba_single"] = n / float(np.median(nt))
-        res["jax_over_numba_paired_median"] = float(
-            np.median(np.asarray(nt) / np.asarray(jt))
+    res["numba_single"] = None
+    if numba_runs is not None:
+        # numba_single: the same algorithm as the library (random greedy ties).
+        res["numba_single"] = n / float(np.median(nt["q_random"]))
+        res["numba_single_lowest_index_ties"] = n / float(np.median(nt["q_lowest"]))
+        for name, label in (("q_random", ""), ("q_lowest", "_lowest_index_ties")):
+            ratio = np.asarray(nt[name]) / np.asarray(jt)
+            res[f"jax_over_numba{label}_paired_median"] = float(np.median(ratio))
+            res[f"jax_over_numba{label}_paired_all"] = ratio.tolist()
+        # Dyna-Q (10 replays a step) against its numba loop, 3 interleaved pairs.
+        m = max(n // 20, 20_000)
+        dcfg = mj.AgentConfig(algorithm="dyna_q")
+        dj, dn = [], []
+        for r in range(3):
+            dj.append(mj.time_train(key, mdp, dcfg, iterations=m, **kw1))
+            dn.append(numba_runs["dyna_q"](m, r)[0])
+        res["dyna_q_jax_iterations_per_s"] = m / float(np.median(dj))
+        res["dyna_q_numba_iterations_per_s"] = m / float(np.median(dn))
+        res["dyna_q_jax_over_numba_paired_median"] = float(
+            np.median(np.asarray(dn) / np.asarray(dj))
         )
-        res["jax_over_numba_paired_all"] = (np.asarray(nt) / np.asarray(jt)).tolist()
-    else:
-        res["numba_single"] = None
+        # The references learn what the library learns: mean Q over the
+        # non-terminal pairs after the same number of iterations, averaged over
+        # 4 seeds (different random streams: close, not equal).
+        free = ~np.asarray(mdp.terminal)
+        for name, c, k in (("q_random", cfg, n), ("dyna_q", dcfg, m)):
+            qj = [
+                np.asarray(
+                    mj.train(
+                        jax.random.key(r),
+                        mdp,
+                        c,
+                        max_iterations=k,
+                        eval_every=k,
+                        start=env.start,
+                        target=env.goal,
+                    ).q
+                )[free].mean()
+                for r in range(4)
+            ]
+            qn = [numba_runs[name](k, r)[1][free].mean() for r in range(4)]
+            res[f"{name}_mean_q_jax_numba"] = [float(np.mean(qj)), float(np.mean(qn))]
     # 64 seeds (sequential inside one program) vs one seed doing as many updates,
     # interleaved, 3 pairs.
     bt, st_ = [], []
@@ -257,7 +354,17 @@ def part2(side, n, batch, out):
             print(f"  {k:28s} {v / 1e6:7.2f} M/s")
     if res.get("numba_single"):
         r = res["jax_over_numba_paired_median"]
-        print(f"  jax / numba (paired median)      {r:.2f}")
+        r0 = res["jax_over_numba_lowest_index_ties_paired_median"]
+        print(f"  jax / numba, random ties (paired median)        {r:.2f}")
+        print(f"  jax / numba, lowest-index ties (paired median)  {r0:.2f}")
+        d = res["dyna_q_jax_over_numba_paired_median"]
+        print(
+            f"  Dyna-Q: jax {res['dyna_q_jax_iterations_per_s']:,.0f} it/s, numba "
+            f"{res['dyna_q_numba_iterations_per_s']:,.0f} it/s, ratio {d:.2f}"
+        )
+        for name in ("q_random", "dyna_q"):
+            qj, qn = res[f"{name}_mean_q_jax_numba"]
+            print(f"  mean Q after the run, {name}: jax {qj:.3f}, numba {qn:.3f}")
     r = res["batch_over_single_paired_median"]
     print(f"  batch64 / single (paired median) {r:.2f}")
     print(
