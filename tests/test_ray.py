@@ -263,6 +263,7 @@ def test_a_cell_another_sweep_holds_is_left_to_it_and_not_computed_again(
     assert sorted(c["S"] for c in _calls(log)) == [12, 20], "cell 16 not rerun"
 
 
+@pytest.mark.slow  # ~70 s: the CLI's real learner compiled in the Ray workers
 def test_cli_sweep_with_ray_stores_every_cell_and_rerun_skips_them(
     ray_address, tmp_path, capsys
 ):
