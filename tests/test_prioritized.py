@@ -254,7 +254,41 @@ def test_with_alpha_one_the_real_pair_still_starts_the_queue_and_planning_pays()
             eval_every=10,
         )
 
-    ps = run("prioritized_sweeping", planning_steps=5)
+    ps = run("prioritized_sweeping", planning_steps=5, q_init=0.0)  # the book's Q
     ql = run("q_learning")
     assert np.all(np.asarray(ps.backups) > 0)  # before the fix: 0, Q-learning's run
     assert np.median(ps.iterations_to_optimal) < np.median(ql.iterations_to_optimal)
+
+
+def test_by_default_prioritized_sweeping_starts_optimistic_and_beats_dyna_q():
+    """On the paper's protocol (random grid, 50 % random actions, trials from
+    random cells, goal reward 100) exact model backups from Q = 0 make every
+    tried pair near the goal worth more than an untried one (0), so the greedy
+    half of the behaviour stops exploring and prioritized sweeping needed more
+    samples than Dyna-Q. Its default initial Q is the largest reward (an untried
+    action is assumed to enter the goal): then it needs several times fewer."""
+    env = mj.GridWorld.random((10, 10), obstacle_density=0.2, seed=0)
+    mdp = env.to_mdp(gamma=0.99)
+    keys = jax.random.split(jax.random.key(0), 6)
+
+    def run(algorithm, **kw):
+        cfg = mj.AgentConfig(algorithm=algorithm, **kw)
+        r = mj.train_batch(
+            keys, mdp, cfg, target=env.goal, max_iterations=60_000, eval_every=100
+        )
+        assert np.all(r.converged)
+        return r
+
+    ps = run("prioritized_sweeping")
+    np.testing.assert_array_equal(ps.q[:, env.goal], 0.0)  # terminal rows
+    book = run("prioritized_sweeping", q_init=0.0)
+    dyna = run("dyna_q")
+    med = {
+        k: np.median(r.iterations_to_optimal)
+        for k, r in (("ps", ps), ("book", book), ("dyna", dyna))
+    }
+    assert med["ps"] < 0.5 * med["dyna"], med
+    assert med["ps"] < 0.5 * med["book"], med
+    # The optimism is the world's largest reward: explicit q_init=100 is the same run.
+    same = run("prioritized_sweeping", q_init=100.0)
+    np.testing.assert_array_equal(same.q, ps.q)

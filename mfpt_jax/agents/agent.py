@@ -34,7 +34,7 @@ from jax import lax
 
 from mfpt_jax import _checks
 from mfpt_jax.agents import _random, core, dyna, level_plan, sweeping
-from mfpt_jax.agents.config import AgentConfig, Hyper, split_config
+from mfpt_jax.agents.config import AgentConfig, Hyper, default_q_init, split_config
 from mfpt_jax.agents.core import AgentState, Spec
 from mfpt_jax.agents.model import find_slot, learned_mdp
 from mfpt_jax.agents.policy import epsilon_greedy, greedy_policy
@@ -259,9 +259,12 @@ class Agent:
         are observed; K = num_states (the default without support) always
         suffices. More than K distinct successors of one pair set
         `state.overflow` (those transitions update Q but not the model).
-      support: a `TabularMDP` whose successor lists (`next_state`, `terminal`;
-        never its probabilities or rewards) give the slots (prioritized
-        sweeping needs one: its reverse index is built from it).
+      support: a `TabularMDP` whose successor lists (`next_state`, `terminal`)
+        give the slots (prioritized sweeping needs one: its reverse index is
+        built from it). Its probabilities and rewards are never learned from;
+        only prioritized sweeping with `q_init=None` reads its largest reward,
+        as its optimistic initial Q (`config.default_q_init`; a support built
+        with zero rewards gives 0).
       dtype: float dtype of the state (default: the support's, else JAX's).
     """
 
@@ -330,6 +333,7 @@ class Agent:
         if st.uses_ps:
             assert sup is not None  # refused above without one
             pred = sweeping.predecessors(sup.next_state, sup.terminal)
+            hp = hp._replace(q_init=default_q_init(cfg, sup.reward, sup.prob))
         lay = Layout(K=K, model=st.uses_model, prio=st.uses_ps)
         depth = 1
         if st.uses_mfpt and st.plan_order == "levels":

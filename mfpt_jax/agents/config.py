@@ -16,6 +16,8 @@ import warnings
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
+import jax.numpy as jnp
+
 ALGORITHMS = ("q_learning", "dyna_q", "mfpt_q", "mfpt_dyna", "prioritized_sweeping")
 SAMPLING = ("episodic", "uniform")
 START_MODES = ("random", "start")
@@ -135,7 +137,15 @@ class AgentConfig:
         paper's grids (goal reward 100).
       dq_tol: the paper's criterion: sup-norm change of Q between evaluation
         points below dq_tol * scale (relative, as `tol`).
-      q_init: initial Q of every non-terminal pair (terminal rows are 0).
+      q_init: initial Q of every non-terminal pair (terminal rows are 0). None
+        (the default): 0.0, the paper's, for every learner except
+        prioritized_sweeping, which starts optimistic at the largest reward of
+        the world, max(0, max r) (`default_q_init`; for `Agent`, of its
+        support): an untried action is assumed to enter the goal. Moore &
+        Atkeson's prioritized sweeping explores by optimism too; from 0 its
+        exact model backups leave tried pairs above untried ones as soon as the
+        goal's reward has spread, and the 50 % random actions are its only
+        exploration (README, "Prioritized sweeping against Dyna-Q").
       ps_threshold: prioritized sweeping queues pairs whose priority (|TD error|
         through the learned model) exceeds this, and stops popping below it.
       mfpt_method: "auto" | "dense" | "block_gs" | "jacobi" MFPT solve on the
@@ -161,7 +171,7 @@ class AgentConfig:
     start_mode: str = "random"
     tol: float = 1e-4
     dq_tol: float = 1e-6
-    q_init: float = 0.0
+    q_init: float | None = None
     ps_threshold: float = 1e-6
     mfpt_method: str = "auto"
     eval_method: str = "auto"
@@ -194,7 +204,8 @@ class AgentConfig:
         _int(self.max_trial_steps, "max_trial_steps", 1)
         _float(self.tol, "tol", positive=True)
         _float(self.dq_tol, "dq_tol", positive=True)
-        _float(self.q_init, "q_init")
+        if self.q_init is not None:
+            _float(self.q_init, "q_init")
         _float(self.ps_threshold, "ps_threshold", nonnegative=True)
 
     @classmethod
@@ -291,6 +302,18 @@ class Hyper(NamedTuple):
     plan_tol: Any  # float [] (0 when unused)
 
 
+def default_q_init(cfg: AgentConfig, reward, prob) -> Any:
+    """The initial Q of `cfg` on a world with rewards `reward` and probabilities
+    `prob` [S, A, K]: its q_init, or when that is None, 0.0, and for
+    prioritized_sweeping max(0, the largest reward of a possible outcome), its
+    optimism (traceable)."""
+    if cfg.q_init is not None:
+        return cfg.q_init
+    if cfg.algorithm == "prioritized_sweeping":
+        return jnp.maximum(jnp.max(jnp.where(prob > 0, reward, -jnp.inf)), 0.0)
+    return 0.0
+
+
 def split_config(cfg: AgentConfig) -> tuple[Static, Hyper]:
     """(static part, float leaves) of a config."""
     if not isinstance(cfg, AgentConfig):
@@ -318,7 +341,7 @@ def split_config(cfg: AgentConfig) -> tuple[Static, Hyper]:
         epsilon=0.0 if epsilon_fn else cfg.epsilon,
         tol=cfg.tol,
         dq_tol=cfg.dq_tol,
-        q_init=cfg.q_init,
+        q_init=0.0 if cfg.q_init is None else cfg.q_init,
         ps_threshold=cfg.ps_threshold,
         plan_tol=0.0 if cfg.plan_tol is None else cfg.plan_tol,
     )

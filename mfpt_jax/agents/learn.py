@@ -21,7 +21,13 @@ from jax import lax
 from mfpt_jax import _checks, chain
 from mfpt_jax.agents import _random, core, level_plan, sweeping
 from mfpt_jax.agents import policy as policy_lib
-from mfpt_jax.agents.config import AgentConfig, Hyper, Static, split_config
+from mfpt_jax.agents.config import (
+    AgentConfig,
+    Hyper,
+    Static,
+    default_q_init,
+    split_config,
+)
 from mfpt_jax.agents.core import AgentState, Spec
 from mfpt_jax.agents.model import LearnedModel
 from mfpt_jax.agents.progress import flag as progress_flag
@@ -267,6 +273,7 @@ def prepare(mdp, cfg, start, target, max_iterations, eval_every, v_star):
     its arrays: (spec, Run, eval_every, n_curve)."""
     _checks.mdp(mdp)
     st, hp = split_config(cfg)
+    hp = hp._replace(q_init=default_q_init(cfg, mdp.reward, mdp.prob))
     if _checks.is_concrete(mdp.gamma):
         st = st._replace(discounted=bool(float(mdp.gamma) < 1.0))
     S, A, K = mdp.next_state.shape
