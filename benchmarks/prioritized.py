@@ -16,7 +16,8 @@ Contenders, side by side:
   * ref_dyna: plain-Python tabular Dyna-Q (the book's box), alpha 0.1;
   * lib_ps / lib_dyna: `mj.train` with algorithm="prioritized_sweeping" / "dyna_q"
     (alpha as given; the library also does the Q-learning update on each real
-    step, which counts as an update).
+    step, which counts as an update). lib_ps starts optimistic (its default
+    q_init: the maze's largest reward, 1); lib_ps_q0 from Q = 0, as the book.
 Both references break behaviour ties at random (the book's convention); the
 library's behaviour ties are its own.
 
@@ -218,7 +219,7 @@ def ref_prioritized_sweeping(
     return _result(steps, updates, episodes, first, False)
 
 
-def _library_setup(m: Maze, algorithm, *, alpha, eps, n, theta):
+def _library_setup(m: Maze, algorithm, *, alpha, eps, n, theta, q_init=None):
     import mfpt_jax as mj
 
     S = m.succ.shape[0]
@@ -235,6 +236,7 @@ def _library_setup(m: Maze, algorithm, *, alpha, eps, n, theta):
         epsilon=eps,
         planning_steps=n,
         ps_threshold=theta,
+        q_init=q_init,
         sampling="episodic",
         start_mode="start",
         max_trial_steps=10**6,
@@ -255,12 +257,16 @@ def library_speed(m: Maze, algorithm, iterations, **kw):
     return iterations / secs
 
 
-def library_run(m: Maze, seed, algorithm, *, alpha, eps, n, theta, eval_every, cap):
+def library_run(
+    m: Maze, seed, algorithm, *, alpha, eps, n, theta, eval_every, cap, q_init=None
+):
     import jax
 
     import mfpt_jax as mj
 
-    mdp, cfg = _library_setup(m, algorithm, alpha=alpha, eps=eps, n=n, theta=theta)
+    mdp, cfg = _library_setup(
+        m, algorithm, alpha=alpha, eps=eps, n=n, theta=theta, q_init=q_init
+    )
     r = mj.train(
         jax.random.PRNGKey(seed),
         mdp,
@@ -286,7 +292,9 @@ def main(argv=None):
     p.add_argument("--theta", type=float, default=1e-4)
     p.add_argument("--eval-every", type=int, default=1)
     p.add_argument("--cap", type=int, default=200_000)
-    p.add_argument("--contenders", default="ref_ps,ref_dyna,lib_ps,lib_ps_a1,lib_dyna")
+    p.add_argument(
+        "--contenders", default="ref_ps,ref_dyna,lib_ps,lib_ps_a1,lib_ps_q0,lib_dyna"
+    )
     p.add_argument("--out", default=None)
     p.add_argument("--alpha-ps", type=float, default=1.0, help="library PS alpha")
     p.add_argument(
@@ -311,6 +319,9 @@ def main(argv=None):
         ),
         "lib_ps_a1": lambda m, s: library_run(
             m, s, "prioritized_sweeping", alpha=a.alpha_ps, **lib
+        ),
+        "lib_ps_q0": lambda m, s: library_run(
+            m, s, "prioritized_sweeping", alpha=0.1, q_init=0.0, **lib
         ),
         "lib_dyna": lambda m, s: library_run(m, s, "dyna_q", alpha=0.1, **lib),
     }
