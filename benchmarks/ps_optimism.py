@@ -18,6 +18,8 @@ backups).
 
     python benchmarks/ps_optimism.py                 # sides 10, 20; 8 seeds
     python benchmarks/ps_optimism.py --sides 10 --seeds 4
+    python benchmarks/ps_optimism.py --sides 10,20,30 \
+        --learners prioritized_sweeping --eval-every 0.25   # finer medians
 
 Writes results/benchmarks/ps_optimism.json (after every row) and prints a table.
 """
@@ -74,6 +76,14 @@ def main(argv=None):
     p.add_argument("--seeds", type=int, default=8)
     p.add_argument("--learners", default=",".join(LEARNERS))
     p.add_argument("--out", default=str(OUT))
+    p.add_argument(
+        "--eval-every",
+        type=float,
+        default=None,
+        metavar="F",
+        help="evaluate every F * S iterations (default: the paper budget's "
+        "every 2 S log10 S)",
+    )
     a = p.parse_args(argv)
     from mfpt_jax.agents import fast_cpu_loops
 
@@ -111,6 +121,8 @@ def main(argv=None):
                 cfg = mj.AgentConfig(algorithm=alg, q_init=q_init)
                 default = max(r_max, 0.0) if alg == "prioritized_sweeping" else 0.0
                 cap, every = ex.default_budget(S, alg)
+                if a.eval_every:
+                    every = max(1, int(a.eval_every * S))
                 t = time.perf_counter()
                 r = mj.train_batch(
                     keys,
