@@ -39,6 +39,12 @@ from mfpt_jax.agents.table import Counters, row
 from mfpt_jax.mdp import TabularMDP
 
 BLOCK = 4096  # iterations whose random words are drawn together (at most)
+# Iterations per trip of the hot loop for Q-learning and Dyna-Q (the same steps:
+# less loop overhead per iteration). Measured with benchmarks/speed_ab.py
+# --marginal: Dyna-Q 1.5-1.7x faster with 2, Q-learning the same or faster
+# within the noise; prioritized sweeping no faster (and slower to compile); 3
+# was several times slower (the body past XLA:CPU's small-loop limits).
+TRIP = 2
 
 
 class World(NamedTuple):
@@ -230,7 +236,21 @@ def run_until(spec: Spec, env: World, state: AgentState, end, L: int) -> AgentSt
             i = iterations(state) - first
             return step(spec, env, state, row(w, i), (row(explore, i), row(v, i)))
 
+        if st.uses_ps:
+            return lax.while_loop(inner_cond, inner_body, state)
         if not st.uses_mfpt:
+            # TRIP iterations per loop trip while at least TRIP remain, then the
+            # rest one by one.
+            whole = first + (stop - first) // TRIP * TRIP
+
+            def trip_body(state):
+                for _ in range(TRIP):
+                    state = inner_body(state)
+                return state
+
+            state = lax.while_loop(
+                lambda state: iterations(state) < whole, trip_body, state
+            )
             return lax.while_loop(inner_cond, inner_body, state)
 
         def mid_cond(state):
