@@ -84,6 +84,12 @@ def main(argv=None):
         help="evaluate every F * S iterations (default: the paper budget's "
         "every 2 S log10 S)",
     )
+    p.add_argument(
+        "--return-bound",
+        action="store_true",
+        help="also start prioritized sweeping at r_max / (1 - gamma), the bound "
+        "on the return",
+    )
     a = p.parse_args(argv)
     from mfpt_jax.agents import fast_cpu_loops
 
@@ -117,7 +123,10 @@ def main(argv=None):
         r_max = float(np.asarray(mdp.reward).max())
         at = 20 * S  # iterations at which exploration is compared
         for alg in a.learners.split(","):
-            for q_init in (0.0, max(r_max, 0.0)):
+            inits = [0.0, max(r_max, 0.0)]
+            if a.return_bound and alg == "prioritized_sweeping":
+                inits.append(max(r_max, 0.0) / (1.0 - float(mdp.gamma)))
+            for q_init in inits:
                 cfg = mj.AgentConfig(algorithm=alg, q_init=q_init)
                 default = max(r_max, 0.0) if alg == "prioritized_sweeping" else 0.0
                 cap, every = ex.default_budget(S, alg)
