@@ -167,6 +167,13 @@ def numba_loops(mdp, seed, planning_steps=10):
     - "dyna_q": that Q-learning plus `planning_steps` replays per step of a
       random observed state and a random action tried there, through the
       (deterministic) learned model (`agents.dyna`).
+    - "mfpt_q": that Q-learning plus, after every `plan_every` trials, MFPT-VI on
+      the learned model (`agents.mfpt_planner`, plan_order="mfpt"): the greedy
+      policy over tried actions (random ties), its MFPT into the goal (on a
+      deterministic model: the hop count along the greedy successors, by a
+      breadth-first search back from the goal; inf where the path never gets
+      there), the states sorted by it (stable, inf last), then 2 Gauss-Seidel
+      sweeps of every tried pair in that order.
     """
     import numba
 
@@ -199,11 +206,80 @@ def numba_loops(mdp, seed, planning_steps=10):
                 j -= 1
         return 0
 
+    goal = np.flatnonzero(term)
+    plan_every, sweeps = 100, 2
+
     @numba.njit(cache=False)
-    def loop(q, n, seed, random_ties, replays):
+    def plan(q, tried):
+        # Greedy policy over the tried actions (random ties), then hop counts.
+        succ = np.full(S, -1, np.int64)
+        for s in range(S):
+            if term[s]:
+                continue
+            m, c = -np.inf, 0
+            for a in range(A):
+                if tried[s, a]:
+                    if q[s, a] > m:
+                        m, c = q[s, a], 1
+                    elif q[s, a] == m:
+                        c += 1
+            if c == 0:
+                continue
+            j = np.random.randint(c)
+            for a in range(A):
+                if tried[s, a] and q[s, a] == m:
+                    if j == 0:
+                        succ[s] = ns[s, a]
+                        break
+                    j -= 1
+        # Reverse edges of the greedy graph (CSR), then BFS from the goal.
+        deg = np.zeros(S + 1, np.int64)
+        for s in range(S):
+            if succ[s] >= 0:
+                deg[succ[s] + 1] += 1
+        start = np.cumsum(deg)
+        fill = start[:-1].copy()
+        rev = np.empty(max(start[-1], 1), np.int64)
+        for s in range(S):
+            if succ[s] >= 0:
+                rev[fill[succ[s]]] = s
+                fill[succ[s]] += 1
+        mu = np.full(S, np.inf)
+        queue = np.empty(S, np.int64)
+        head, tail = 0, 0
+        for g in goal:
+            mu[g] = 0.0
+            queue[tail] = g
+            tail += 1
+        while head < tail:
+            t = queue[head]
+            head += 1
+            for e in range(start[t], start[t + 1]):
+                s = rev[e]
+                if mu[s] == np.inf and not term[s]:
+                    mu[s] = mu[t] + 1.0
+                    queue[tail] = s
+                    tail += 1
+        order = np.argsort(mu, kind="mergesort")
+        v = np.empty(S)
+        for s in range(S):
+            v[s] = 0.0 if term[s] else q[s].max()
+        for _ in range(sweeps):
+            for s in order:
+                if term[s]:
+                    continue
+                for a in range(A):
+                    if tried[s, a]:
+                        q[s, a] = rw[s, a] + gamma * v[ns[s, a]]
+                v[s] = q[s].max()
+
+    @numba.njit(cache=False)
+    def loop(q, n, seed, random_ties, replays, plans):
         np.random.seed(seed)
         s = starts[np.random.randint(starts.size)]
         t = 0
+        trials = 0
+        track = replays > 0 or plans  # the learned model (Q-learning keeps none)
         seen = np.zeros(S, np.int64)
         n_seen = 0
         tried = np.zeros((S, A), np.bool_)
@@ -213,42 +289,44 @@ def numba_loops(mdp, seed, planning_steps=10):
             s2 = ns[s, a]
             boot = 0.0 if term[s2] else q[s2].max()
             q[s, a] += alpha * (rw[s, a] + gamma * boot - q[s, a])
-            if replays > 0:
-                if not tried[s, a]:
-                    tried[s, a] = True
-                    if n_tried[s] == 0:
-                        seen[n_seen] = s
-                        n_seen += 1
-                    n_tried[s] += 1
-                for _m in range(replays):
-                    sm = seen[np.random.randint(n_seen)]
-                    j = np.random.randint(n_tried[sm])
-                    am = 0
-                    for i in range(A):
-                        if tried[sm, i]:
-                            if j == 0:
-                                am = i
-                                break
-                            j -= 1
-                    sm2 = ns[sm, am]
-                    bm = 0.0 if term[sm2] else q[sm2].max()
-                    q[sm, am] += alpha * (rw[sm, am] + gamma * bm - q[sm, am])
+            if track and not tried[s, a]:
+                tried[s, a] = True
+                if n_tried[s] == 0:
+                    seen[n_seen] = s
+                    n_seen += 1
+                n_tried[s] += 1
+            for _m in range(replays):
+                sm = seen[np.random.randint(n_seen)]
+                j = np.random.randint(n_tried[sm])
+                am = 0
+                for i in range(A):
+                    if tried[sm, i]:
+                        if j == 0:
+                            am = i
+                            break
+                        j -= 1
+                sm2 = ns[sm, am]
+                bm = 0.0 if term[sm2] else q[sm2].max()
+                q[sm, am] += alpha * (rw[sm, am] + gamma * bm - q[sm, am])
             t += 1
             if term[s2] or t >= T:
+                trials += 1
+                if plans and trials % plan_every == 0:
+                    plan(q, tried)
                 s = starts[np.random.randint(starts.size)]
                 t = 0
             else:
                 s = s2
         return q
 
-    def runner(random_ties, replays):
-        loop(np.zeros(ns.shape), 1000, 0, random_ties, replays)  # compile
+    def runner(random_ties, replays, plans=False):
+        loop(np.zeros(ns.shape), 10_000, 0, random_ties, replays, plans)  # compile
 
         def run(n, r):
             """(seconds, Q) of one n-iteration run with seed `seed + r`."""
             q = np.zeros(ns.shape)
             t0 = time.perf_counter()
-            loop(q, n, seed + r, random_ties, replays)
+            loop(q, n, seed + r, random_ties, replays, plans)
             return time.perf_counter() - t0, q
 
         return run
@@ -257,6 +335,7 @@ def numba_loops(mdp, seed, planning_steps=10):
         "q_lowest": runner(False, 0),
         "q_random": runner(True, 0),
         "dyna_q": runner(True, planning_steps),
+        "mfpt_q": runner(True, 0, True),
     }
 
 
@@ -292,23 +371,30 @@ def part2(side, n, batch, out):
             ratio = np.asarray(nt[name]) / np.asarray(jt)
             res[f"jax_over_numba{label}_paired_median"] = float(np.median(ratio))
             res[f"jax_over_numba{label}_paired_all"] = ratio.tolist()
-        # Dyna-Q (10 replays a step) against its numba loop, 3 interleaved pairs.
+        # Dyna-Q (10 replays a step) and MFPT-Q (a plan every 100 trials)
+        # against their numba loops, 3 interleaved pairs each.
         m = max(n // 20, 20_000)
         dcfg = mj.AgentConfig(algorithm="dyna_q")
-        dj, dn = [], []
-        for r in range(3):
-            dj.append(mj.time_train(key, mdp, dcfg, iterations=m, **kw1))
-            dn.append(numba_runs["dyna_q"](m, r)[0])
-        res["dyna_q_jax_iterations_per_s"] = m / float(np.median(dj))
-        res["dyna_q_numba_iterations_per_s"] = m / float(np.median(dn))
-        res["dyna_q_jax_over_numba_paired_median"] = float(
-            np.median(np.asarray(dn) / np.asarray(dj))
-        )
+        mcfg = mj.AgentConfig(algorithm="mfpt_q")
+        for name, c, k in (("dyna_q", dcfg, m), ("mfpt_q", mcfg, n // 2)):
+            tj, tn = [], []
+            for r in range(3):
+                tj.append(mj.time_train(key, mdp, c, iterations=k, **kw1))
+                tn.append(numba_runs[name](k, r)[0])
+            res[f"{name}_jax_iterations_per_s"] = k / float(np.median(tj))
+            res[f"{name}_numba_iterations_per_s"] = k / float(np.median(tn))
+            res[f"{name}_jax_over_numba_paired_median"] = float(
+                np.median(np.asarray(tn) / np.asarray(tj))
+            )
         # The references learn what the library learns: mean Q over the
         # non-terminal pairs after the same number of iterations, averaged over
         # 4 seeds (different random streams: close, not equal).
         free = ~np.asarray(mdp.terminal)
-        for name, c, k in (("q_random", cfg, n), ("dyna_q", dcfg, m)):
+        for name, c, k in (
+            ("q_random", cfg, n),
+            ("dyna_q", dcfg, m),
+            ("mfpt_q", mcfg, n // 2),
+        ):
             qj = [
                 np.asarray(
                     mj.train(
@@ -357,12 +443,14 @@ def part2(side, n, batch, out):
         r0 = res["jax_over_numba_lowest_index_ties_paired_median"]
         print(f"  jax / numba, random ties (paired median)        {r:.2f}")
         print(f"  jax / numba, lowest-index ties (paired median)  {r0:.2f}")
-        d = res["dyna_q_jax_over_numba_paired_median"]
-        print(
-            f"  Dyna-Q: jax {res['dyna_q_jax_iterations_per_s']:,.0f} it/s, numba "
-            f"{res['dyna_q_numba_iterations_per_s']:,.0f} it/s, ratio {d:.2f}"
-        )
-        for name in ("q_random", "dyna_q"):
+        for name in ("dyna_q", "mfpt_q"):
+            d = res[f"{name}_jax_over_numba_paired_median"]
+            print(
+                f"  {name}: jax {res[f'{name}_jax_iterations_per_s']:,.0f} it/s, "
+                f"numba {res[f'{name}_numba_iterations_per_s']:,.0f} it/s, "
+                f"ratio {d:.2f}"
+            )
+        for name in ("q_random", "dyna_q", "mfpt_q"):
             qj, qn = res[f"{name}_mean_q_jax_numba"]
             print(f"  mean Q after the run, {name}: jax {qj:.3f}, numba {qn:.3f}")
     r = res["batch_over_single_paired_median"]
