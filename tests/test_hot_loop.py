@@ -11,7 +11,9 @@ import mfpt_jax as mj
 from mfpt_jax.agents import step
 
 
-@pytest.mark.parametrize("algorithm", ["q_learning", "dyna_q"])
+# Dyna-Q: its trip body holds Q-learning's step and the replays (Q-learning runs
+# the same loop with no replays).
+@pytest.mark.parametrize("algorithm", ["dyna_q"])
 def test_several_iterations_per_trip_equal_the_plain_loop_bitwise(
     algorithm, monkeypatch
 ):

@@ -116,6 +116,7 @@ def agent_and_env(alg="mfpt_q"):
     return world, env, agent
 
 
+@pytest.mark.slow  # ~70 s: a vmapped MFPT-Q agent and the loop over its keys
 def test_a_batch_of_agents_in_one_vmapped_program_equals_a_loop_over_their_keys():
     _, env, agent = agent_and_env()
     keys = jax.random.split(jax.random.key(0), 4)
