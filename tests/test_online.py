@@ -116,9 +116,13 @@ def agent_and_env(alg="mfpt_q"):
     return world, env, agent
 
 
-@pytest.mark.slow  # ~70 s: a vmapped MFPT-Q agent and the loop over its keys
-def test_a_batch_of_agents_in_one_vmapped_program_equals_a_loop_over_their_keys():
-    _, env, agent = agent_and_env()
+# MFPT-Q (~70 s of compiles) runs with make test-all; Q-learning keeps the vmap
+# of the functional agent in make test.
+@pytest.mark.parametrize(
+    "alg", ["q_learning", pytest.param("mfpt_q", marks=pytest.mark.slow)]
+)
+def test_a_batch_of_agents_in_one_vmapped_program_equals_a_loop_over_their_keys(alg):
+    _, env, agent = agent_and_env(alg)
     keys = jax.random.split(jax.random.key(0), 4)
     kw = dict(steps=600, eval_every=200, eval_episodes=4, eval_max_steps=40)
     batched = jax.jit(jax.vmap(lambda k: online.train_env(k, agent, env, **kw)))(keys)
@@ -135,7 +139,8 @@ def test_a_batch_of_agents_in_one_vmapped_program_equals_a_loop_over_their_keys(
                 getattr(batched.curve, f)[i], getattr(one.curve, f)
             )
         np.testing.assert_allclose(batched.curve.mean_return[i], one.curve.mean_return)
-        assert int(one.state.stats.plans) == int(one.state.stats.trials) // 2
+        if alg == "mfpt_q":
+            assert int(one.state.stats.plans) == int(one.state.stats.trials) // 2
     np.testing.assert_array_equal(batched.curve.steps[0], [0, 200, 400, 600])
     assert not np.array_equal(batched.state.table[0], batched.state.table[1])
 
