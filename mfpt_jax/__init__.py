@@ -36,7 +36,7 @@ from mfpt_jax.solvers.vi import (
     value_iteration,
 )
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 # gymnasium.make("mfpt_jax/GridWorld-v0") after `import mfpt_jax`, without
 # importing gymnasium here (envs/registration.py).
