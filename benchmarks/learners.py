@@ -13,8 +13,8 @@ Part 2: raw Q-learning updates per second of the compiled loop, one seed and a
 64-seed batch (sequential and vectorised), next to numba scalar loops doing the
 same update (episodic, epsilon-greedy, random restarts) on one core: one with
 the library's random greedy ties (the same algorithm) and one with lowest-index
-ties (np.argmax, the rule before random ties); Dyna-Q against a numba Dyna-Q
-of the same replay rule.
+ties (np.argmax, the rule before random ties); Dyna-Q and MFPT-Q against numba
+loops of the same algorithms.
 
 XLA:CPU's small-while-loop limit is raised (`mfpt_jax.agents.fast_cpu_loops`,
 bitwise the same results, 1.5-3x faster loops) unless --default-xla is given.
@@ -373,10 +373,13 @@ def part2(side, n, batch, out):
             res[f"jax_over_numba{label}_paired_all"] = ratio.tolist()
         # Dyna-Q (10 replays a step) and MFPT-Q (a plan every 100 trials)
         # against their numba loops, 3 interleaved pairs each.
-        m = max(n // 20, 20_000)
-        dcfg = mj.AgentConfig(algorithm="dyna_q")
-        mcfg = mj.AgentConfig(algorithm="mfpt_q")
-        for name, c, k in (("dyna_q", dcfg, m), ("mfpt_q", mcfg, n // 2)):
+        refs = {  # numba loop -> (the library's config, iterations)
+            "q_random": (cfg, n),
+            "dyna_q": (mj.AgentConfig(algorithm="dyna_q"), max(n // 20, 20_000)),
+            "mfpt_q": (mj.AgentConfig(algorithm="mfpt_q"), n // 2),
+        }
+        for name in ("dyna_q", "mfpt_q"):
+            c, k = refs[name]
             tj, tn = [], []
             for r in range(3):
                 tj.append(mj.time_train(key, mdp, c, iterations=k, **kw1))
@@ -390,11 +393,7 @@ def part2(side, n, batch, out):
         # non-terminal pairs after the same number of iterations, averaged over
         # 4 seeds (different random streams: close, not equal).
         free = ~np.asarray(mdp.terminal)
-        for name, c, k in (
-            ("q_random", cfg, n),
-            ("dyna_q", dcfg, m),
-            ("mfpt_q", mcfg, n // 2),
-        ):
+        for name, (c, k) in refs.items():
             qj = [
                 np.asarray(
                     mj.train(

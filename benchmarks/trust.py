@@ -68,9 +68,10 @@ def dyna_maze(seeds, every, cap, budget):
             ok = ct[i] >= e
             return int(ci[i][np.argmax(ok)]) if ok.any() else cap
 
-        starts = np.array([[start_of(i, e) for e in (1, 2, 11)] for i in range(seeds)])
-        first = starts[:, 1]
-        later = (starts[:, 2] - starts[:, 1]) / 9
+        # Episode 1 starts at 0: episode 2's start is episode 1's length.
+        starts = np.array([[start_of(i, e) for e in (2, 11)] for i in range(seeds)])
+        first = starts[:, 0]
+        later = (starts[:, 1] - starts[:, 0]) / 9
         res = mj.train_batch(keys, mdp, cfg, max_iterations=budget, **kw)
         episodes = np.asarray(res.trials)
         rows.append(

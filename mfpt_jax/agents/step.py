@@ -42,8 +42,8 @@ BLOCK = 4096  # iterations whose random words are drawn together (at most)
 # Iterations per trip of the hot loop for Q-learning and Dyna-Q (the same steps:
 # less loop overhead per iteration). Measured with benchmarks/speed_ab.py
 # --marginal: Dyna-Q 1.5-1.7x faster with 2, Q-learning the same or faster
-# within the noise; prioritized sweeping no faster (and slower to compile); 3
-# was several times slower (the body past XLA:CPU's small-loop limits).
+# within the noise; prioritized sweeping no faster (and slower to compile), so
+# it keeps 1; 3 was several times slower (not profiled).
 TRIP = 2
 
 
@@ -236,21 +236,21 @@ def run_until(spec: Spec, env: World, state: AgentState, end, L: int) -> AgentSt
             i = iterations(state) - first
             return step(spec, env, state, row(w, i), (row(explore, i), row(v, i)))
 
-        if st.uses_ps:
-            return lax.while_loop(inner_cond, inner_body, state)
         if not st.uses_mfpt:
-            # TRIP iterations per loop trip while at least TRIP remain, then the
-            # rest one by one.
-            whole = first + (stop - first) // TRIP * TRIP
+            # `trip` iterations per loop trip while at least `trip` remain, then
+            # the rest one by one.
+            trip = 1 if st.uses_ps else TRIP
 
             def trip_body(state):
-                for _ in range(TRIP):
+                for _ in range(trip):
                     state = inner_body(state)
                 return state
 
-            state = lax.while_loop(
-                lambda state: iterations(state) < whole, trip_body, state
-            )
+            if trip > 1:
+                whole = first + (stop - first) // trip * trip
+                state = lax.while_loop(
+                    lambda state: iterations(state) < whole, trip_body, state
+                )
             return lax.while_loop(inner_cond, inner_body, state)
 
         def mid_cond(state):
